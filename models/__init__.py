@@ -1,0 +1,1 @@
+"""Robot and organ models, generated tissue meshes and named scenarios."""

@@ -1,0 +1,130 @@
+"""Accuracy of a registration and of a stiffness map against known truth."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from systems.estimation.pose import rotation_angle, transform_points
+
+
+def registration_rms(T_estimated, T_true, points):
+    """RMS distance between estimated and true positions of the probed points.
+
+    The paper's Table II RMS: every probed point p_R mapped by the estimated
+    and by the true X_CR, m.
+
+    Args:
+        T_estimated, T_true: 4x4 X_CR.
+        points: (n, 3) probed points in the tool frame R, m.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(points) == 0:
+        raise ValueError("no probed points to measure the registration on")
+    d = transform_points(T_estimated, points) - transform_points(T_true, points)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+def pose_errors(T_estimated, T_true):
+    """Rotation error (deg) and translation error (mm) of an estimated pose."""
+    Te = np.asarray(T_estimated, dtype=float)
+    Tt = np.asarray(T_true, dtype=float)
+    return {
+        "rotation_deg": float(np.degrees(rotation_angle(Te[:3, :3].T @ Tt[:3, :3]))),
+        "translation_mm": float(np.linalg.norm(Te[:3, 3] - Tt[:3, 3]) * 1e3),
+    }
+
+
+def stiff_threshold(truth, fraction=0.5):
+    """Stiffness above which the ground truth counts as a stiff feature.
+
+    Halfway (``fraction``) from the tissue's baseline, taken as the median of
+    the ground truth over the ROI (features cover a minority of it), to the
+    ground truth's maximum.
+    """
+    truth = np.asarray(truth, dtype=float)
+    base = np.median(truth)
+    return float(base + fraction * (np.max(truth) - base))
+
+
+@dataclass(frozen=True)
+class MapMetrics:
+    """Stiffness map against a ground-truth field on the same grid.
+
+    Attributes:
+        rmse: Root mean square error of the map, N/m.
+        threshold: Stiffness that separates the stiff region, N/m.
+        iou: Intersection over union of estimated and true stiff regions.
+        precision, recall, f1: Of the estimated stiff region as a detector
+            of the true one (per grid point).
+    """
+
+    rmse: float
+    threshold: float
+    iou: float
+    precision: float
+    recall: float
+    f1: float
+
+
+def map_metrics(estimate, truth, threshold=None):
+    """Compare an estimated stiffness map with the ground truth.
+
+    Args:
+        estimate, truth: (m,) stiffness at the same grid points, N/m.
+        threshold: Stiff-region threshold; default ``stiff_threshold(truth)``.
+            The same threshold is applied to both maps.
+
+    Returns:
+        MapMetrics. Where a region is empty the ratio that divides by it is
+        defined as 1 if both are empty and 0 otherwise.
+    """
+    estimate = np.asarray(estimate, dtype=float).reshape(-1)
+    truth = np.asarray(truth, dtype=float).reshape(-1)
+    if estimate.shape != truth.shape:
+        raise ValueError(
+            f"estimate has {estimate.size} grid values, truth {truth.size}: "
+            "evaluate both on the same grid"
+        )
+    if not (np.all(np.isfinite(estimate)) and np.all(np.isfinite(truth))):
+        raise ValueError("the maps contain NaN: evaluate them inside the ROI only")
+    thr = stiff_threshold(truth) if threshold is None else float(threshold)
+    est_stiff = estimate > thr
+    true_stiff = truth > thr
+    tp = np.count_nonzero(est_stiff & true_stiff)
+    fp = np.count_nonzero(est_stiff & ~true_stiff)
+    fn = np.count_nonzero(~est_stiff & true_stiff)
+
+    def ratio(num, den):
+        return num / den if den else float(num == 0)
+
+    precision = ratio(tp, tp + fp)
+    recall = ratio(tp, tp + fn)
+    f1 = ratio(2 * tp, 2 * tp + fp + fn)
+    return MapMetrics(
+        rmse=float(np.sqrt(np.mean((estimate - truth) ** 2))),
+        threshold=thr,
+        iou=ratio(tp, tp + fp + fn),
+        precision=float(precision),
+        recall=float(recall),
+        f1=float(f1),
+    )
+
+
+def recall_curve_auc(n_probes, recall):
+    """Normalized area under recall against probe count, in [0, 1].
+
+    Trapezoidal area divided by the probe range: 1 means the stiff region
+    was fully recalled from the first probe on.
+
+    Args:
+        n_probes: (k,) increasing probe counts.
+        recall: (k,) recall after each count.
+    """
+    n = np.asarray(n_probes, dtype=float)
+    r = np.asarray(recall, dtype=float)
+    if n.size < 2 or n.shape != r.shape:
+        raise ValueError("need at least two (probes, recall) points of equal length")
+    if np.any(np.diff(n) <= 0):
+        raise ValueError("probe counts must increase")
+    area = np.sum(0.5 * (r[1:] + r[:-1]) * np.diff(n))
+    return float(area / (n[-1] - n[0]))

@@ -1,0 +1,90 @@
+"""Rigid transforms as 4x4 matrices and the paper's six pose parameters.
+
+The six parameters (x, y, z, theta_x, theta_y, theta_z) of the paper's
+Table II are read here as Drake's roll-pitch-yaw: R = Rz(theta_z) Ry(theta_y)
+Rx(theta_x) (rotations about the fixed x, then y, then z axes). The paper
+does not state its convention; its angles are small enough (about 0.2 rad)
+that the conventions differ by less than 0.03 rad.
+"""
+
+import numpy as np
+
+
+def rotation_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rotation_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def rotation_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def pose_from_parameters(params):
+    """4x4 transform from (x, y, z [m], theta_x, theta_y, theta_z [rad])."""
+    x, y, z, rx, ry, rz = np.asarray(params, dtype=float)
+    T = np.eye(4)
+    T[:3, :3] = rotation_z(rz) @ rotation_y(ry) @ rotation_x(rx)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def pose_parameters(T):
+    """(x, y, z [m], theta_x, theta_y, theta_z [rad]) of a 4x4 transform."""
+    T = np.asarray(T, dtype=float)
+    R = T[:3, :3]
+    ry = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
+    rx = np.arctan2(R[2, 1], R[2, 2])
+    rz = np.arctan2(R[1, 0], R[0, 0])
+    return np.array([T[0, 3], T[1, 3], T[2, 3], rx, ry, rz])
+
+
+def pose_parameters_mm_deg(T):
+    """The paper's Table II units: (x, y, z) in mm, angles in degrees."""
+    p = pose_parameters(T)
+    return np.concatenate([p[:3] * 1e3, np.degrees(p[3:])])
+
+
+def transform_points(T, points):
+    """Apply a 4x4 transform to (n, 3) points."""
+    T = np.asarray(T, dtype=float)
+    return np.asarray(points, dtype=float) @ T[:3, :3].T + T[:3, 3]
+
+
+def invert(T):
+    T = np.asarray(T, dtype=float)
+    Ti = np.eye(4)
+    Ti[:3, :3] = T[:3, :3].T
+    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return Ti
+
+
+def rotation_angle(R):
+    """Angle of a rotation matrix, rad."""
+    c = (np.trace(np.asarray(R, dtype=float)) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def rotation_about_point(R, center):
+    """4x4 transform rotating by R about ``center`` (3,)."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = center - R @ center
+    return T
+
+
+def is_rigid(T, tol=1e-6):
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    return (
+        np.allclose(R.T @ R, np.eye(3), atol=tol)
+        and np.linalg.det(R) > 0
+        and np.allclose(T[3], [0, 0, 0, 1], atol=tol)
+    )

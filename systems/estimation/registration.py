@@ -1,0 +1,547 @@
+"""Complementary Model Update (CMU) registration of probed points to a CAD mesh.
+
+Ayvali et al. 2016, appendix (after Srivatsan et al., ICRA 2016): collect
+compatible sets of force-position measurements, fit a stiffness per set, then
+alternate closest-point correspondence on the CAD mesh with Arun's SVD
+minimization against the deformation-corrected targets p_C - n_C F / c,
+from several initial guesses, keeping the best by residual.
+"""
+
+import os
+from dataclasses import dataclass, field
+
+import igl
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from systems.estimation.pose import (
+    is_rigid,
+    rotation_about_point,
+    rotation_x,
+    rotation_y,
+    rotation_z,
+    transform_points,
+)
+from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
+
+
+class RegistrationError(ValueError):
+    """The registration cannot be computed from this input; says why."""
+
+
+class SurfaceModel:
+    """A CAD surface mesh with exact closest-point queries and smooth normals.
+
+    Closest points come from libigl's AABB tree (built once, exact). The
+    normal at a closest point is the barycentric blend of the vertex normals
+    of its triangle, so that it varies continuously over the surface.
+
+    Args:
+        mesh: A ``trimesh.Trimesh`` in m, or anything with ``vertices`` and
+            ``faces``. Its faces must be wound so that normals point out of
+            the tissue.
+
+    Raises:
+        RegistrationError: if ``mesh`` is not a triangle mesh with area.
+    """
+
+    def __init__(self, mesh):
+        if isinstance(mesh, trimesh.Scene):
+            geometries = list(mesh.geometry.values())
+            if len(geometries) != 1:
+                raise RegistrationError(
+                    f"the CAD file holds a scene of {len(geometries)} geometries; "
+                    "give a file with one organ surface mesh"
+                )
+            mesh = geometries[0]
+        faces = getattr(mesh, "faces", None)
+        vertices = getattr(mesh, "vertices", None)
+        if faces is None or vertices is None or len(faces) == 0:
+            raise RegistrationError(
+                f"the CAD model is a {type(mesh).__name__} with no triangle faces, "
+                "not a surface mesh: give an OBJ/STL/PLY triangle mesh"
+            )
+        if not isinstance(mesh, trimesh.Trimesh):
+            mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+        V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        if not np.all(np.isfinite(V)):
+            raise RegistrationError("the CAD mesh has NaN or infinite vertices")
+        if F.shape[1] != 3:
+            raise RegistrationError("the CAD mesh must be made of triangles")
+        if mesh.area <= 0:
+            raise RegistrationError("the CAD mesh has zero area")
+        self.mesh = mesh
+        self._V, self._F = V, F
+        self._vertex_normals = np.asarray(mesh.vertex_normals, dtype=float)
+        self._tree = igl.AABB()
+        self._tree.init(V, F)
+
+    @classmethod
+    def load(cls, path, scale=1.0):
+        """Load an OBJ/STL/PLY file; ``scale`` converts its units to m."""
+        path = os.fspath(path)
+        if not os.path.exists(path):
+            raise RegistrationError(f"no CAD mesh at {path}")
+        try:
+            mesh = trimesh.load(path, force=None, process=True)
+        except Exception as err:  # trimesh raises many types for a bad file
+            raise RegistrationError(
+                f"{path} could not be read as a triangle mesh: {err}"
+            ) from err
+        model = cls(mesh)
+        if scale != 1.0:
+            model = cls(model.mesh.copy().apply_scale(scale))
+        return model
+
+    def closest(self, points):
+        """Closest surface points and their normals.
+
+        Args:
+            points: (n, 3) query points in the CAD frame, m.
+
+        Returns:
+            (closest (n, 3), normals (n, 3), distances (n,), faces (n,)).
+        """
+        P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        d2, face, C = self._tree.squared_distance(self._V, self._F, P)
+        tri = self._V[self._F[face]]
+        w = trimesh.triangles.points_to_barycentric(tri, C)
+        n = np.einsum("ij,ijk->ik", w, self._vertex_normals[self._F[face]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return C, n, np.sqrt(d2), face
+
+    def raycast(self, origins, directions):
+        """First hit of each ray on the surface.
+
+        Args:
+            origins: (n, 3) ray origins, m.
+            directions: (n, 3) ray directions (need not be unit).
+
+        Returns:
+            (points (n, 3), normals (n, 3), hit (n,) bool); NaN where no hit.
+        """
+        O = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
+        D = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        face, t, _ = self._tree.intersect_ray_first(self._V, self._F, O, D)
+        hit = face >= 0
+        points = np.full(O.shape, np.nan)
+        normals = np.full(O.shape, np.nan)
+        if hit.any():
+            points[hit] = O[hit] + t[hit, None] * D[hit]
+            _, normals[hit], _, _ = self.closest(points[hit])
+        return points, normals, hit
+
+
+@dataclass
+class CompatibleSet:
+    """Measurements that share one stiffness (the CMU's collection step).
+
+    Attributes:
+        probe_ids: The probes whose samples form the set.
+        points: (k, 3) measured surface points in the tool frame R, m.
+        forces: (k,) normal force at each point, N.
+        stiffness: Fitted stiffness c of the set, N/m.
+        contact_point: (3,) mean zero-force contact point, m.
+        normal: (3,) mean outward normal in R.
+    """
+
+    probe_ids: list
+    points: np.ndarray
+    forces: np.ndarray
+    stiffness: float
+    contact_point: np.ndarray
+    normal: np.ndarray
+
+
+def collect_compatible_sets(
+    records, radius=0.5e-3, max_angle=np.radians(10.0), min_samples=3
+):
+    """Group probes into compatible sets and fit a stiffness to each.
+
+    The paper's three conditions: different force magnitudes, spatially
+    close positions, similar normals. Each probe's samples lie on one normal
+    with rising force, so each usable probe is a set; probes whose contact
+    points are within ``radius`` and normals within ``max_angle`` (repeat
+    probes of one spot) are merged into one set.
+
+    Args:
+        records: Iterable of ``ProbeRecord``.
+        radius: Largest distance between contact points of one set, m.
+        max_angle: Largest angle between normals of one set, rad.
+        min_samples: Fewest distinct depths for a stiffness fit.
+
+    Returns:
+        (sets, rejected): list of CompatibleSet, and a list of
+        (probe_id, reason) for every probe left out.
+    """
+    rejected = []
+    usable = []
+    for r in records:
+        if r.status != "ok":
+            rejected.append((r.probe_id, f"status {r.status}"))
+            continue
+        bad = _first_nonfinite(r)
+        if bad:
+            rejected.append((r.probe_id, bad))
+            continue
+        n = r.normal / np.linalg.norm(r.normal)
+        usable.append((r, n))
+    groups = []
+    for r, n in usable:
+        for g in groups:
+            r0, n0 = g[0]
+            if (
+                np.linalg.norm(r.contact_point - r0.contact_point) <= radius
+                and np.dot(n, n0) >= np.cos(max_angle)
+            ):
+                g.append((r, n))
+                break
+        else:
+            groups.append([(r, n)])
+    sets = []
+    for g in groups:
+        depths = np.concatenate(
+            [probe_depths(r.positions, r.contact_point, n) for r, n in g]
+        )
+        forces = np.concatenate([normal_forces(r.forces, n) for r, n in g])
+        fit = fit_stiffness(depths, forces, min_samples=min_samples)
+        ids = [r.probe_id for r, _ in g]
+        if not fit.valid:
+            rejected.extend((i, fit.reason) for i in ids)
+            continue
+        if fit.slope_N_per_m <= 0:
+            rejected.extend(
+                (i, f"non-positive stiffness {fit.slope_N_per_m:.3g} N/m")
+                for i in ids
+            )
+            continue
+        normal = np.mean([n for _, n in g], axis=0)
+        sets.append(
+            CompatibleSet(
+                probe_ids=ids,
+                points=np.vstack([r.positions for r, _ in g]),
+                forces=forces,
+                stiffness=fit.slope_N_per_m,
+                contact_point=np.mean([r.contact_point for r, _ in g], axis=0),
+                normal=normal / np.linalg.norm(normal),
+            )
+        )
+    return sets, rejected
+
+
+def arun(P, Q):
+    """Rigid transform minimizing sum |Q_i - (R P_i + t)|^2 (Arun et al. 1987).
+
+    No scale; a reflection is corrected by flipping the sign of the singular
+    vector of the smallest singular value (Umeyama 1991).
+
+    Args:
+        P, Q: (n, 3) corresponding points.
+
+    Returns:
+        4x4 transform.
+    """
+    p0, q0 = P.mean(axis=0), Q.mean(axis=0)
+    H = (P - p0).T @ (Q - q0)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = q0 - R @ p0
+    return T
+
+
+@dataclass
+class RegistrationResult:
+    """The CMU's estimate of X_CR (tool frame R to CAD frame C).
+
+    Attributes:
+        transform: 4x4 X_CR.
+        rms: RMS of the final residuals |p_C - n_C F / c - X_CR p_R|, m.
+        residuals: (k,) per-point residuals, m.
+        point_set: (k,) index into ``sets`` of each point.
+        iterations: Correspondence-minimization iterations of the best seed.
+        converged: Whether the best seed met the tolerance.
+        condition_number: Of the registration's 6x6 normal matrix (the
+            point-to-plane Gauss-Newton matrix at the solution, rotations
+            scaled by the points' RMS radius): how well the surface fixes
+            the six pose parameters. Large means a weakly observable
+            direction.
+        seed_index: Which initial guess gave the best result.
+        seed_rms: (s,) final RMS from each initial guess, m.
+        sets: The compatible sets used.
+        rejected: (probe_id, reason) of every probe left out.
+    """
+
+    transform: np.ndarray
+    rms: float
+    residuals: np.ndarray
+    point_set: np.ndarray
+    iterations: int
+    converged: bool
+    condition_number: float
+    seed_index: int
+    seed_rms: np.ndarray
+    sets: list = field(repr=False)
+    rejected: list = field(default_factory=list)
+
+    def set_rms(self):
+        """RMS residual of each compatible set, m."""
+        return np.array(
+            [
+                np.sqrt(np.mean(self.residuals[self.point_set == i] ** 2))
+                for i in range(len(self.sets))
+            ]
+        )
+
+
+def default_initial_guesses(T0, points, angle=np.radians(15.0)):
+    """T0 and T0 turned by +-angle about each axis through the points' centroid.
+
+    Seven seeds: the local minima of ICP on a smooth organ are mostly
+    rotations that trade against translations; turning about the probed
+    points (not the frame origin) leaves their centroid where T0 puts it.
+    """
+    center = np.asarray(points, dtype=float).mean(axis=0)
+    guesses = [np.asarray(T0, dtype=float)]
+    for rot in (rotation_x, rotation_y, rotation_z):
+        for sign in (1.0, -1.0):
+            guesses.append(T0 @ rotation_about_point(rot(sign * angle), center))
+    return guesses
+
+
+def cmu_step(surface, P, F, c, T):
+    """One correspondence + minimization step; returns (T_new, rms before)."""
+    Q = transform_points(T, P)
+    closest, normals, _, _ = surface.closest(Q)
+    targets = closest - normals * (F / c)[:, None]
+    rms = float(np.sqrt(np.mean(np.sum((targets - Q) ** 2, axis=1))))
+    return arun(P, targets), rms
+
+
+def _to_vector(T):
+    return np.concatenate([Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3]])
+
+
+def _from_vector(x):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+    T[:3, 3] = x[3:]
+    return T
+
+
+def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
+    """Iterate correspondence and Arun's minimization from one seed.
+
+    Plain ICP iterations (Arun's step is a fixed-point map T -> G(T)) crawl
+    along a smooth organ's tangent directions. We apply Anderson
+    acceleration to that map (Pavlov et al., "AA-ICP", ICRA 2018) with
+    their safeguard: an accelerated pose is kept only if its residual is
+    below the last accepted one; otherwise the plain Arun step is taken and
+    the history restarts. Every step is still an Arun minimization; the
+    acceleration only extrapolates between them.
+    """
+
+    def evaluate(T):
+        Q = transform_points(T, P)
+        closest, normals, _, _ = surface.closest(Q)
+        targets = closest - normals * (F / c)[:, None]
+        energy = float(np.mean(np.sum((targets - Q) ** 2, axis=1)))
+        return energy, arun(P, targets), normals
+
+    x = _to_vector(T)
+    energy, T_step, normals = evaluate(T)
+    history_g, history_f = [], []
+    converged = False
+    it = 0
+    scale = max(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1))), 1e-9)
+    for it in range(1, max_iterations + 1):
+        g = _to_vector(T_step)
+        history_g.append(g)
+        history_f.append(g - x)
+        del history_g[: -memory - 1], history_f[: -memory - 1]
+        x_next = g
+        if len(history_f) > 1:
+            dF = np.diff(history_f, axis=0)
+            dG = np.diff(history_g, axis=0)
+            gamma = np.linalg.lstsq(dF.T, history_f[-1], rcond=None)[0]
+            x_next = g - dG.T @ gamma
+        next_energy, next_step, next_normals = evaluate(_from_vector(x_next))
+        if x_next is not g and next_energy > energy:
+            x_next = g
+            next_energy, next_step, next_normals = evaluate(T_step)
+            history_g, history_f = [g], [g - x]
+        # How far the probed points moved: rotation scaled by their radius.
+        dx = x_next - x
+        moved = np.linalg.norm(dx[:3]) * scale + np.linalg.norm(dx[3:])
+        x, energy, T_step, normals = x_next, next_energy, next_step, next_normals
+        if moved < tolerance:
+            converged = True
+            break
+    T = _from_vector(x)
+    Q = transform_points(T, P)
+    closest, normals, _, _ = surface.closest(Q)
+    residuals = np.linalg.norm(closest - normals * (F / c)[:, None] - Q, axis=1)
+    return T, residuals, normals, it, converged
+
+
+def observability(points_C, normals_C):
+    """Eigenvalues and eigenvectors of the registration's 6x6 normal matrix.
+
+    Point-to-plane linearization about the points' centroid: each point
+    contributes J = [(r x n) / L, n], r = p - centroid, L = RMS |r|, so the
+    rotation block is in the same unit (m) as the translation block.
+
+    Returns:
+        (eigenvalues ascending (6,), eigenvectors (6, 6) as columns), the
+        first three components of a vector are rotation, the last three
+        translation.
+    """
+    r = points_C - points_C.mean(axis=0)
+    L = max(np.sqrt(np.mean(np.sum(r**2, axis=1))), 1e-12)
+    J = np.hstack([np.cross(r, normals_C) / L, normals_C])
+    return np.linalg.eigh(J.T @ J)
+
+
+def cmu_register(
+    surface,
+    records,
+    initial_guesses=None,
+    initial_guess=None,
+    max_iterations=200,
+    tolerance=1e-6,
+    radius=0.5e-3,
+    max_angle=np.radians(10.0),
+    unobservable_ratio=1e-9,
+):
+    """Register probed points to a CAD surface with the CMU.
+
+    Args:
+        surface: A ``SurfaceModel`` (or a trimesh, wrapped on the fly).
+        records: Iterable of ``ProbeRecord`` in the tool frame R.
+        initial_guesses: List of 4x4 seeds X_CR. Default:
+            ``default_initial_guesses(initial_guess, points)``.
+        initial_guess: The central seed for the default list; identity if
+            None (the paper's guess).
+        max_iterations: Iterations per seed.
+        tolerance: Stop when no point moves more than this in one
+            iteration, m.
+        radius, max_angle: Of the collection step (see
+            ``collect_compatible_sets``).
+        unobservable_ratio: The smallest eigenvalue of the normal matrix
+            below this fraction of the largest means a pose direction is
+            not fixed by the surface: an error.
+
+    Returns:
+        RegistrationResult.
+
+    Raises:
+        RegistrationError: with fewer than 3 usable probes, duplicate probe
+            ids, an invalid seed, or an unobservable pose (a flat surface).
+    """
+    if not isinstance(surface, SurfaceModel):
+        surface = SurfaceModel(surface)
+    records = list(records)
+    ids = [r.probe_id for r in records]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise RegistrationError(
+            f"probe ids {dup} appear more than once: give each probe its own id"
+        )
+    _check_copies(records)
+    sets, rejected = collect_compatible_sets(records, radius, max_angle)
+    if len(sets) < 3:
+        reasons = "; ".join(f"probe {i}: {why}" for i, why in rejected[:10])
+        raise RegistrationError(
+            f"{len(sets)} usable probes (need at least 3 to fix the 6 pose "
+            f"parameters) out of {len(records)}" + (f". Left out: {reasons}" if reasons else "")
+        )
+    P = np.vstack([s.points for s in sets])
+    F = np.concatenate([s.forces for s in sets])
+    c = np.concatenate([np.full(len(s.forces), s.stiffness) for s in sets])
+    point_set = np.concatenate([np.full(len(s.forces), i) for i, s in enumerate(sets)])
+    if initial_guesses is None:
+        T0 = np.eye(4) if initial_guess is None else np.asarray(initial_guess, float)
+        initial_guesses = default_initial_guesses(T0, P)
+    for k, T in enumerate(initial_guesses):
+        if not is_rigid(T):
+            raise RegistrationError(
+                f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
+                "rotation, det +1, last row 0 0 0 1)"
+            )
+    best = None
+    seed_rms = []
+    for k, T in enumerate(initial_guesses):
+        T, residuals, normals, it, converged = _refine(
+            surface, P, F, c, np.asarray(T, float), max_iterations, tolerance
+        )
+        rms = float(np.sqrt(np.mean(residuals**2)))
+        seed_rms.append(rms)
+        if best is None or rms < best[1]:
+            best = (T, rms, residuals, normals, it, converged, k)
+    T, rms, residuals, normals, it, converged, k = best
+    eigvals, eigvecs = observability(transform_points(T, P), normals)
+    condition = eigvals[-1] / max(eigvals[0], np.finfo(float).tiny)
+    if eigvals[0] < unobservable_ratio * eigvals[-1]:
+        raise RegistrationError(
+            "the probed surface does not fix the pose: "
+            + _describe_unobservable(eigvals, eigvecs, unobservable_ratio)
+            + ". Probe a more curved region (a flat patch leaves in-plane "
+            "translation and rotation about its normal free)."
+        )
+    return RegistrationResult(
+        transform=T,
+        rms=rms,
+        residuals=residuals,
+        point_set=point_set,
+        iterations=it,
+        converged=converged,
+        condition_number=float(condition),
+        seed_index=k,
+        seed_rms=np.array(seed_rms),
+        sets=sets,
+        rejected=rejected,
+    )
+
+
+def _describe_unobservable(eigvals, eigvecs, ratio):
+    names = ["rotation about x", "rotation about y", "rotation about z",
+             "translation along x", "translation along y", "translation along z"]
+    free = eigvecs[:, eigvals < ratio * eigvals[-1]]
+    weight = np.sum(free**2, axis=1)
+    parts = [names[i] for i in np.argsort(-weight) if weight[i] > 0.2]
+    return f"{free.shape[1]} free direction(s) ({', '.join(parts)})"
+
+
+def _first_nonfinite(r):
+    for name, value in (
+        ("contact point", r.contact_point),
+        ("normal", r.normal),
+        ("positions", r.positions),
+        ("forces", r.forces),
+    ):
+        if not np.all(np.isfinite(value)):
+            return f"NaN or infinite {name}"
+    if r.n_samples == 0:
+        return "no samples"
+    if np.linalg.norm(r.normal) < 1e-9:
+        return "zero normal"
+    return ""
+
+
+def _check_copies(records):
+    seen = {}
+    for r in records:
+        if r.n_samples == 0:
+            continue
+        key = (r.positions.tobytes(), r.forces.tobytes())
+        if key in seen:
+            raise RegistrationError(
+                f"probes {seen[key]} and {r.probe_id} have identical measurements: "
+                "a copied record, not a repeat probe (real repeats never agree "
+                "to the bit); remove the copy"
+            )
+        seen[key] = r.probe_id

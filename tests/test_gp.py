@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+from scipy.linalg import LinAlgError
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+from systems.estimation.gp import StiffnessGP
+
+
+def random_data(seed, n=40, d=2):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(0, 0.03, size=(n, d))
+    y = 300 + 200 * np.sin(X[:, 0] / 0.005) + rng.normal(0, 10, n)
+    Xq = rng.uniform(0, 0.03, size=(25, d))
+    return X, y, Xq
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("normalize_y", [True, False])
+@pytest.mark.parametrize("alpha", [1e-2, 1e-6])
+def test_posterior_equals_scikit_learn(seed, normalize_y, alpha):
+    X, y, Xq = random_data(seed)
+    if not normalize_y:
+        y = (y - 300) / 100
+    gp = StiffnessGP(length_scale=3e-3, sigma_f=1.3, alpha=alpha, normalize_y=normalize_y)
+    gp.fit(X, y)
+    kernel = ConstantKernel(1.3**2, "fixed") * RBF(3e-3, "fixed")
+    ref = GaussianProcessRegressor(
+        kernel, alpha=alpha, optimizer=None, normalize_y=normalize_y
+    ).fit(X, y)
+    mean, cov = gp.predict(Xq, return_cov=True)
+    ref_mean, ref_cov = ref.predict(Xq, return_cov=True)
+    scale = np.abs(ref_mean).max()
+    assert np.max(np.abs(mean - ref_mean)) <= 1e-8 * scale
+    assert np.max(np.abs(cov - ref_cov)) <= 1e-8 * np.abs(ref_cov).max()
+    _, std = gp.predict(Xq, return_std=True)
+    _, ref_std = ref.predict(Xq, return_std=True)
+    assert np.max(np.abs(std - ref_std)) <= 1e-8 * ref_std.max()
+
+
+def test_interpolates_noise_free_points():
+    X, y, _ = random_data(4, n=15)
+    gp = StiffnessGP(alpha=1e-10).fit(X, y)
+    mean, std = gp.predict(X, return_std=True)
+    np.testing.assert_allclose(mean, y, rtol=0, atol=1e-5 * np.ptp(y))
+    assert np.all(std < 1e-3 * np.std(y))
+
+
+def test_std_is_square_root_of_covariance_diagonal():
+    X, y, Xq = random_data(5)
+    gp = StiffnessGP().fit(X, y)
+    _, std = gp.predict(Xq, return_std=True)
+    _, cov = gp.predict(Xq, return_cov=True)
+    np.testing.assert_allclose(std, np.sqrt(np.diag(cov)), rtol=1e-10)
+
+
+def test_far_from_data_the_prior_returns():
+    X, y, _ = random_data(6)
+    gp = StiffnessGP(sigma_f=1.0).fit(X, y)
+    mean, std = gp.predict(np.array([[1.0, 1.0]]), return_std=True)
+    # Standardized outputs: the prior mean is the data mean, its std sigma_f
+    # times the data's std.
+    assert mean[0] == pytest.approx(y.mean(), rel=1e-12)
+    assert std[0] == pytest.approx(y.std(), rel=1e-12)
+
+
+@pytest.mark.parametrize("normalize_y", [True, False])
+def test_incremental_add_equals_full_refit(normalize_y):
+    X, y, Xq = random_data(7, n=60)
+    full = StiffnessGP(normalize_y=normalize_y).fit(X, y)
+    inc = StiffnessGP(normalize_y=normalize_y).fit(X[:3], y[:3])
+    inc.set_prediction_grid(Xq)
+    for x_i, y_i in zip(X[3:], y[3:], strict=True):
+        inc.add(x_i, y_i)
+    np.testing.assert_allclose(inc.L_, full.L_, rtol=0, atol=1e-10)
+    m_full, s_full = full.predict(Xq, return_std=True)
+    m_inc, s_inc = inc.predict(Xq, return_std=True)
+    np.testing.assert_allclose(m_inc, m_full, rtol=1e-9)
+    np.testing.assert_allclose(s_inc, s_full, rtol=1e-9, atol=1e-12)
+    m_grid, s_grid = inc.predict_grid(return_std=True)
+    np.testing.assert_allclose(m_grid, m_full, rtol=1e-9)
+    np.testing.assert_allclose(s_grid, s_full, rtol=1e-7, atol=1e-9 * s_full.max())
+
+
+def test_add_from_empty_builds_the_same_gp():
+    X, y, Xq = random_data(8, n=20)
+    gp = StiffnessGP()
+    for x_i, y_i in zip(X, y, strict=True):
+        gp.add(x_i, y_i)
+    ref = StiffnessGP().fit(X, y)
+    np.testing.assert_allclose(gp.predict(Xq), ref.predict(Xq), rtol=1e-10)
+
+
+def test_repeated_point_without_noise_says_to_increase_alpha():
+    X = np.array([[0.0, 0.0], [0.001, 0.0]])
+    gp = StiffnessGP(alpha=0.0).fit(X, [1.0, 2.0])
+    with pytest.raises(LinAlgError, match="alpha"):
+        gp.add([0.0, 0.0], 3.0)
+    with pytest.raises(LinAlgError, match="alpha"):
+        StiffnessGP(alpha=0.0).fit(np.vstack([X, X[:1]]), [1.0, 2.0, 3.0])
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ValueError, match="not finite"):
+        StiffnessGP().fit([[0.0, 0.0], [np.nan, 1.0]], [1.0, 2.0])
+    with pytest.raises(ValueError, match="rows"):
+        StiffnessGP().fit([[0.0, 0.0]], [1.0, 2.0])
+    gp = StiffnessGP().fit([[0.0, 0.0]], [1.0])
+    with pytest.raises(ValueError, match="coordinates"):
+        gp.add([0.0, 0.0, 0.0], 1.0)
