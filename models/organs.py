@@ -12,10 +12,14 @@ def phantom_organ(subdivisions=5):
     """A smooth silicone-phantom-like organ, in m, its top near z = 0.
 
     An ellipsoid of semi-axes 60 x 40 x 25 mm with two lobes on its upper
-    surface (Gaussian bumps 6 and 4 mm high, 12 and 10 mm wide), so the top
-    has the curvature variation that makes all six pose parameters of a
-    registration observable. Closed and watertight; outward normals. The
-    frame C has its origin at the ellipsoid's apex, z up.
+    surface (Gaussian bumps 10 and 8 mm high, 10 and 9 mm wide, slopes up
+    to 30 degrees), so that the top has the curvature variation that makes
+    all six pose parameters of a registration observable: over a 40 mm
+    square ROI centred on the top the registration's normal matrix has a
+    condition number near 20 (about 100 with 6 and 4 mm lobes, whose noise
+    floor at the paper's 0.3 mm position noise reaches 0.7 mm). Closed and
+    watertight; outward normals. The frame C has its origin on the
+    ellipsoid's axis at the height of the organ's highest point, z up.
 
     Args:
         subdivisions: Icosphere subdivisions (5: 20480 faces, edges about
@@ -30,11 +34,11 @@ def phantom_organ(subdivisions=5):
     x, y, z = a * u[:, 0], b * u[:, 1], c * u[:, 2]
     # Lobes rise along the outward direction, fading out below the equator.
     up = np.clip(u[:, 2], 0.0, None) ** 2
-    lift = _bump(x, y, (-0.012, 0.008), 0.006, 0.012) + _bump(
-        x, y, (0.016, -0.010), 0.004, 0.010
+    lift = _bump(x, y, (-0.012, 0.008), 0.010, 0.010) + _bump(
+        x, y, (0.014, -0.010), 0.008, 0.009
     )
     z = z + up * lift
-    vertices = np.column_stack([x, y, z - c])
+    vertices = np.column_stack([x, y, z - z.max()])
     mesh = trimesh.Trimesh(vertices=vertices, faces=sphere.faces, process=True)
     mesh.fix_normals()
     return mesh

@@ -34,19 +34,25 @@ class SurfaceModel:
     """A CAD surface mesh with exact closest-point queries and smooth normals.
 
     Closest points come from libigl's AABB tree (built once, exact). The
-    normal at a closest point is the barycentric blend of the vertex normals
-    of its triangle, so that it varies continuously over the surface.
+    normal at a closest point is its triangle's normal: inside a triangle the
+    closest point of a point below the surface lies straight along that
+    normal, so the CMU's target p_C - n_C F / c stays on the line through
+    the point, and a point pushed d along the normal is found again at
+    depth d exactly. ``smooth_normals=True`` blends the vertex normals
+    instead (continuous over edges, but off that line by up to the angle
+    between neighbouring faces).
 
     Args:
         mesh: A ``trimesh.Trimesh`` in m, or anything with ``vertices`` and
             ``faces``. Its faces must be wound so that normals point out of
             the tissue.
+        smooth_normals: Blend vertex normals instead of face normals.
 
     Raises:
         RegistrationError: if ``mesh`` is not a triangle mesh with area.
     """
 
-    def __init__(self, mesh):
+    def __init__(self, mesh, smooth_normals=False):
         if isinstance(mesh, trimesh.Scene):
             geometries = list(mesh.geometry.values())
             if len(geometries) != 1:
@@ -74,9 +80,12 @@ class SurfaceModel:
             raise RegistrationError("the CAD mesh has zero area")
         self.mesh = mesh
         self._V, self._F = V, F
+        self.smooth_normals = smooth_normals
         self._vertex_normals = np.asarray(mesh.vertex_normals, dtype=float)
+        self._face_normals = np.asarray(mesh.face_normals, dtype=float)
         self._tree = igl.AABB()
         self._tree.init(V, F)
+        self._ray_tree = None
 
     @classmethod
     def load(cls, path, scale=1.0):
@@ -107,9 +116,12 @@ class SurfaceModel:
         P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         d2, face, C = self._tree.squared_distance(self._V, self._F, P)
         tri = self._V[self._F[face]]
-        w = trimesh.triangles.points_to_barycentric(tri, C)
-        n = np.einsum("ij,ijk->ik", w, self._vertex_normals[self._F[face]])
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        if self.smooth_normals:
+            w = trimesh.triangles.points_to_barycentric(tri, C)
+            n = np.einsum("ij,ijk->ik", w, self._vertex_normals[self._F[face]])
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+        else:
+            n = self._face_normals[face]
         return C, n, np.sqrt(d2), face
 
     def raycast(self, origins, directions):
@@ -124,7 +136,13 @@ class SurfaceModel:
         """
         O = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
         D = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
-        face, t, _ = self._tree.intersect_ray_first(self._V, self._F, O, D)
+        # libigl's ray-triangle test has an absolute epsilon that misses
+        # triangles of a few square millimetres given in m: cast in mm.
+        if self._ray_tree is None:
+            self._ray_tree = igl.AABB()
+            self._ray_tree.init(self._V * 1e3, self._F)
+        face, t, _ = self._ray_tree.intersect_ray_first(self._V * 1e3, self._F, O * 1e3, D)
+        t = t * 1e-3
         hit = face >= 0
         points = np.full(O.shape, np.nan)
         normals = np.full(O.shape, np.nan)
@@ -298,18 +316,36 @@ class RegistrationResult:
         )
 
 
-def default_initial_guesses(T0, points, angle=np.radians(15.0)):
-    """T0 and T0 turned by +-angle about each axis through the points' centroid.
+def default_initial_guesses(T0, points, angle=np.radians(15.0), shift=10e-3):
+    """T0 and 14 perturbations of it: the seeds of the multi-start CMU.
 
-    Seven seeds: the local minima of ICP on a smooth organ are mostly
-    rotations that trade against translations; turning about the probed
-    points (not the frame origin) leaves their centroid where T0 puts it.
+    The local minima of ICP on an organ are mostly rotations that trade
+    against translations, and in-plane shifts that match one lobe of the
+    organ to another. So: T0 turned by +-``angle`` about each axis through
+    the probed points' centroid (turning about the points, not the frame
+    origin, leaves their centroid where T0 puts it), and T0 shifted by
+    ``shift`` along +-x, +-y and the four diagonals of the tool frame's
+    x-y plane (the ROI's plane).
+
+    Args:
+        T0: 4x4 central guess X_CR.
+        points: (n, 3) probed points in R, m.
+        angle: Rotation of the turned seeds, rad.
+        shift: Translation of the shifted seeds, m.
+
+    Returns:
+        list of 15 4x4 transforms, T0 first.
     """
+    T0 = np.asarray(T0, dtype=float)
     center = np.asarray(points, dtype=float).mean(axis=0)
-    guesses = [np.asarray(T0, dtype=float)]
+    guesses = [T0]
     for rot in (rotation_x, rotation_y, rotation_z):
         for sign in (1.0, -1.0):
             guesses.append(T0 @ rotation_about_point(rot(sign * angle), center))
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+        step = np.eye(4)
+        step[:2, 3] = shift * np.array([dx, dy]) / np.hypot(dx, dy)
+        guesses.append(T0 @ step)
     return guesses
 
 
@@ -358,6 +394,12 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
     converged = False
     it = 0
     scale = max(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1))), 1e-9)
+
+    def size(dx):
+        # How far a pose change moves the probed points: rotation times their
+        # RMS radius, plus translation, m.
+        return np.linalg.norm(dx[:3]) * scale + np.linalg.norm(dx[3:])
+
     for it in range(1, max_iterations + 1):
         g = _to_vector(T_step)
         history_g.append(g)
@@ -370,13 +412,11 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
             gamma = np.linalg.lstsq(dF.T, history_f[-1], rcond=None)[0]
             x_next = g - dG.T @ gamma
         next_energy, next_step, next_normals = evaluate(_from_vector(x_next))
-        if x_next is not g and next_energy > energy:
+        if x_next is not g and size(_to_vector(next_step) - x_next) > size(g - x):
             x_next = g
             next_energy, next_step, next_normals = evaluate(T_step)
             history_g, history_f = [g], [g - x]
-        # How far the probed points moved: rotation scaled by their radius.
-        dx = x_next - x
-        moved = np.linalg.norm(dx[:3]) * scale + np.linalg.norm(dx[3:])
+        moved = size(x_next - x)
         x, energy, T_step, normals = x_next, next_energy, next_step, next_normals
         if moved < tolerance:
             converged = True
@@ -484,7 +524,7 @@ def cmu_register(
             best = (T, rms, residuals, normals, it, converged, k)
     T, rms, residuals, normals, it, converged, k = best
     eigvals, eigvecs = observability(transform_points(T, P), normals)
-    condition = eigvals[-1] / max(eigvals[0], np.finfo(float).tiny)
+    condition = eigvals[-1] / eigvals[0] if eigvals[0] > 0 else np.inf
     if eigvals[0] < unobservable_ratio * eigvals[-1]:
         raise RegistrationError(
             "the probed surface does not fix the pose: "

@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from systems.estimation.metrics import (
+    map_metrics,
+    pose_errors,
+    recall_curve_auc,
+    registration_rms,
+    stiff_threshold,
+)
+from systems.estimation.pose import (
+    invert,
+    pose_from_parameters,
+    pose_parameters,
+    pose_parameters_mm_deg,
+)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pose_parameters_round_trip(seed):
+    p = np.random.default_rng(seed).uniform(-0.5, 0.5, 6)
+    np.testing.assert_allclose(pose_parameters(pose_from_parameters(p)), p, atol=1e-12)
+    T = pose_from_parameters(p)
+    np.testing.assert_allclose(invert(T) @ T, np.eye(4), atol=1e-12)
+
+
+def test_paper_pose_in_table_units():
+    T = pose_from_parameters([5e-3, 10e-3, -15e-3, 0.2, -0.2, 0.1])
+    np.testing.assert_allclose(
+        pose_parameters_mm_deg(T), [5, 10, -15, 11.459, -11.459, 5.730], atol=1e-3
+    )
+
+
+def test_registration_rms_and_pose_errors():
+    points = np.random.default_rng(0).normal(size=(50, 3))
+    T = pose_from_parameters([0.1, 0.2, 0.3, 0.1, 0.2, 0.3])
+    shifted = T.copy()
+    shifted[:3, 3] += [0.003, 0.0, -0.004]
+    assert registration_rms(T, T, points) == 0.0
+    assert registration_rms(shifted, T, points) == pytest.approx(0.005)
+    errors = pose_errors(shifted, T)
+    assert errors["translation_mm"] == pytest.approx(5.0)
+    assert errors["rotation_deg"] == pytest.approx(0.0, abs=1e-6)
+    turned = T @ pose_from_parameters([0, 0, 0, 0, 0, np.radians(3)])
+    assert pose_errors(turned, T)["rotation_deg"] == pytest.approx(3.0)
+
+
+def test_map_metrics_on_known_regions():
+    truth = np.full(100, 100.0)
+    truth[:20] = 500.0  # a stiff feature on 20% of the grid
+    assert stiff_threshold(truth) == pytest.approx(300.0)
+    perfect = map_metrics(truth, truth)
+    assert perfect.rmse == 0 and perfect.iou == 1 and perfect.f1 == 1
+    shifted = np.full(100, 100.0)
+    shifted[10:30] = 500.0  # half overlaps
+    m = map_metrics(shifted, truth)
+    assert m.iou == pytest.approx(10 / 30)
+    assert m.precision == pytest.approx(0.5) and m.recall == pytest.approx(0.5)
+    assert m.f1 == pytest.approx(0.5)
+    assert m.rmse == pytest.approx(np.sqrt(20 * 400**2 / 100))
+    with pytest.raises(ValueError, match="same grid"):
+        map_metrics(truth[:50], truth)
+    with pytest.raises(ValueError, match="NaN"):
+        map_metrics(np.full(100, np.nan), truth)
+
+
+def test_recall_curve_area():
+    assert recall_curve_auc([0, 10], [1, 1]) == pytest.approx(1.0)
+    assert recall_curve_auc([0, 10, 20], [0, 1, 1]) == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="increase"):
+        recall_curve_auc([0, 0], [0, 1])

@@ -1,0 +1,145 @@
+import numpy as np
+import pytest
+import trimesh
+from conftest import PAPER_X_CR, paper_targets, roi_on_top
+
+from systems.estimation.metrics import registration_rms
+from systems.estimation.pose import pose_from_parameters, transform_points
+from systems.estimation.registration import (
+    RegistrationError,
+    SurfaceModel,
+    arun,
+    cmu_register,
+)
+from systems.estimation.synthetic import simulate_probes
+
+# The paper's Example 2 noise: 0.3 mm on positions, 0.1 N on forces. The
+# normal comes from the 0.5 N hold force averaged over about 100 samples:
+# 0.1 / 0.5 / sqrt(100) = 0.02 rad.
+PAPER_NOISE = dict(position_noise=0.3e-3, force_noise=0.1, normal_noise=0.02)
+
+
+def probed_points(records):
+    return np.vstack([r.positions for r in records if r.status == "ok"])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_arun_recovers_a_known_transform_without_reflection(seed):
+    rng = np.random.default_rng(seed)
+    T = pose_from_parameters(np.concatenate([rng.normal(0, 0.05, 3), rng.normal(0, 1, 3)]))
+    P = rng.normal(size=(30, 3))
+    np.testing.assert_allclose(arun(P, transform_points(T, P)), T, atol=1e-12)
+    # Coplanar points admit a reflection; Arun's correction must refuse it.
+    P[:, 2] = 0
+    T_fit = arun(P, transform_points(T, P))
+    assert np.linalg.det(T_fit[:3, :3]) == pytest.approx(1.0)
+    np.testing.assert_allclose(T_fit, T, atol=1e-10)
+
+
+def test_closest_points_on_a_sphere(phantom):
+    sphere = SurfaceModel(trimesh.creation.icosphere(subdivisions=4, radius=0.05))
+    rng = np.random.default_rng(0)
+    dirs = rng.normal(size=(200, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    points = dirs * rng.uniform(0.03, 0.07, (200, 1))
+    closest, normals, dist, _ = sphere.closest(points)
+    # The mesh is inscribed in the sphere: within its chord error (0.15 mm).
+    assert np.all(np.abs(dist - np.abs(np.linalg.norm(points, axis=1) - 0.05)) < 2e-4)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.all(np.sum(normals * dirs, axis=1) > 0.99)  # outward
+
+
+@pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "paper-noise"])
+def test_cmu_recovers_the_paper_transform(phantom, noise):
+    """Table II's Examples 1-3 pose, from the identity guess, on a curved organ.
+
+    Two things decide whether 0.5 mm is reachable, both made explicit: the
+    surface's curvature (the condition number of the 6x6 normal matrix: near
+    20 on this organ's top, about 100 on a gentler one, whose noise floor is
+    0.7 mm), and the stiffness (500 N/m: a 3 mm probe spans 1.5 N, well
+    above the 0.1 N force noise; see analysis/registration_accuracy.py for
+    the fall toward 40 N/m).
+    """
+    rng = np.random.default_rng(11)
+    roi = roi_on_top(PAPER_X_CR)
+    records = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi), 500.0, rng=rng,
+        **(PAPER_NOISE if noise else {}),
+    )
+    result = cmu_register(phantom, records, initial_guess=np.eye(4))
+    rms = registration_rms(result.transform, PAPER_X_CR, probed_points(records))
+    print(f"RMS {rms * 1e3:.3f} mm, condition number {result.condition_number:.1f}")
+    assert result.condition_number < 50, "the ROI must be curved enough"
+    assert result.converged
+    assert rms <= (0.05e-3 if not noise else 0.5e-3)
+    assert len(result.residuals) == len(probed_points(records))
+
+
+def test_random_poses_are_recovered_from_the_identity(phantom):
+    """Poses up to 20 degrees and 20 mm, noise-free: all must register."""
+    rng = np.random.default_rng(5)
+    successes = 0
+    trials = 6
+    for _ in range(trials):
+        axis = rng.normal(size=3)
+        angle = rng.uniform(0, np.radians(20))
+        shift = rng.normal(size=3)
+        shift *= rng.uniform(0, 0.02) / np.linalg.norm(shift)
+        from scipy.spatial.transform import Rotation
+
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+        T[:3, 3] = shift
+        records = simulate_probes(phantom, T, paper_targets(roi_on_top(T), 60), 500.0)
+        result = cmu_register(phantom, records)
+        successes += registration_rms(result.transform, T, probed_points(records)) < 0.1e-3
+    assert successes == trials
+
+
+def test_flat_plane_is_unobservable_and_says_so():
+    plane = trimesh.creation.box(extents=[0.2, 0.2, 0.02])
+    plane.apply_translation([0, 0, -0.01])
+    T = pose_from_parameters([1e-3, 2e-3, 0, 0, 0, 0])
+    records = simulate_probes(plane, T, paper_targets(roi_on_top(T), 40), 500.0)
+    with pytest.raises(RegistrationError, match="translation along"):
+        cmu_register(plane, records)
+
+
+def test_bad_probes_are_left_out_with_reasons(phantom):
+    records = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 30), 500.0)
+    records[3].positions[2] = np.nan
+    records[4].forces[:] = -records[4].forces  # a negative slope
+    result = cmu_register(phantom, records)
+    reasons = dict(result.rejected)
+    assert "NaN" in reasons[3]
+    assert "non-positive stiffness" in reasons[4]
+    assert len(result.sets) == 28
+
+
+def test_too_few_duplicate_and_nan_probes_are_errors(phantom):
+    records = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0)
+    with pytest.raises(RegistrationError, match="need at least 3"):
+        cmu_register(phantom, records[:2])
+    for r in records:
+        r.forces[:] = np.nan
+    with pytest.raises(RegistrationError, match="NaN"):
+        cmu_register(phantom, records)
+    copies = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0)
+    with pytest.raises(RegistrationError, match="more than once"):
+        cmu_register(phantom, copies + copies[:1])
+    copies[1].probe_id = 99
+    with pytest.raises(RegistrationError, match="identical measurements"):
+        cmu_register(phantom, copies + [copies[1].__class__(**{**copies[1].__dict__, "probe_id": 100})])
+    with pytest.raises(RegistrationError, match="rigid"):
+        cmu_register(phantom, copies, initial_guesses=[np.diag([1.0, 1.0, -1.0, 1.0])])
+
+
+def test_a_mesh_that_is_not_a_mesh_is_refused(tmp_path):
+    with pytest.raises(RegistrationError, match="no triangle faces"):
+        SurfaceModel(trimesh.PointCloud(np.random.default_rng(0).normal(size=(10, 3))))
+    bad = tmp_path / "organ.obj"
+    bad.write_text("this is not an OBJ file\n")
+    with pytest.raises(RegistrationError):
+        SurfaceModel.load(bad)
+    with pytest.raises(RegistrationError, match="no CAD mesh"):
+        SurfaceModel.load(tmp_path / "missing.obj")
