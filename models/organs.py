@@ -8,7 +8,7 @@ def _bump(x, y, center, height, width):
     return height * np.exp(-((x - center[0]) ** 2 + (y - center[1]) ** 2) / (2 * width**2))
 
 
-def phantom_organ(subdivisions=5):
+def phantom_organ(subdivisions=5, lobe_scale=1.0):
     """A smooth silicone-phantom-like organ, in m, its top near z = 0.
 
     An ellipsoid of semi-axes 60 x 40 x 25 mm with two lobes on its upper
@@ -24,6 +24,7 @@ def phantom_organ(subdivisions=5):
     Args:
         subdivisions: Icosphere subdivisions (5: 20480 faces, edges about
             1 to 2.5 mm).
+        lobe_scale: Scales the lobes' heights (0: a plain ellipsoid top).
 
     Returns:
         trimesh.Trimesh.
@@ -34,10 +35,8 @@ def phantom_organ(subdivisions=5):
     x, y, z = a * u[:, 0], b * u[:, 1], c * u[:, 2]
     # Lobes rise along the outward direction, fading out below the equator.
     up = np.clip(u[:, 2], 0.0, None) ** 2
-    lift = _bump(x, y, (-0.012, 0.008), 0.010, 0.010) + _bump(
-        x, y, (0.014, -0.010), 0.008, 0.009
-    )
-    z = z + up * lift
+    lift = _bump(x, y, (-0.012, 0.008), 0.010, 0.010) + _bump(x, y, (0.014, -0.010), 0.008, 0.009)
+    z = z + up * lobe_scale * lift
     vertices = np.column_stack([x, y, z - z.max()])
     mesh = trimesh.Trimesh(vertices=vertices, faces=sphere.faces, process=True)
     mesh.fix_normals()

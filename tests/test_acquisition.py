@@ -48,7 +48,9 @@ def test_log_ei_is_accurate_where_ei_underflows(z):
 def test_log_ei_is_finite_far_past_double_underflow():
     log_ei = log_expected_improvement([-100.0, -1e4], [1.0, 1.0], 0.0)
     assert np.all(np.isfinite(log_ei)) and np.all(log_ei < -5000)
-    assert log_ei[1] == pytest.approx(-0.5e8 - 0.5 * np.log(2 * np.pi) - 2 * np.log(1e4), rel=1e-12)
+    assert log_ei[1] == pytest.approx(
+        -0.5e8 - 0.5 * np.log(2 * np.pi) - 2 * np.log(1e4), rel=1e-12
+    )
     assert expected_improvement([-100.0], [1.0], 0.0)[0] == 0.0
 
 

@@ -44,8 +44,12 @@ def test_round_trip_is_exact(tmp_path):
         assert_same(a, b)
     header = path.read_text().splitlines()[0].split(",")
     assert header == COLUMNS
-    assert all(c in ("probe_id", "status", "sample", "note") or c.startswith("normal_")
-               or c.endswith(("_m", "_N", "_s")) for c in header), "units in every name"
+    assert all(
+        c in ("probe_id", "status", "sample", "note")
+        or c.startswith("normal_")
+        or c.endswith(("_m", "_N", "_s"))
+        for c in header
+    ), "units in every name"
 
 
 def test_every_probe_is_on_disk_before_the_next(tmp_path):

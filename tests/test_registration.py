@@ -63,7 +63,11 @@ def test_cmu_recovers_the_paper_transform(phantom, noise):
     rng = np.random.default_rng(11)
     roi = roi_on_top(PAPER_X_CR)
     records = simulate_probes(
-        phantom, PAPER_X_CR, paper_targets(roi), 500.0, rng=rng,
+        phantom,
+        PAPER_X_CR,
+        paper_targets(roi),
+        500.0,
+        rng=rng,
         **(PAPER_NOISE if noise else {}),
     )
     result = cmu_register(phantom, records, initial_guess=np.eye(4))
@@ -106,7 +110,9 @@ def test_flat_plane_is_unobservable_and_says_so():
 
 
 def test_bad_probes_are_left_out_with_reasons(phantom):
-    records = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 30), 500.0)
+    records = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 30), 500.0
+    )
     records[3].positions[2] = np.nan
     records[4].forces[:] = -records[4].forces  # a negative slope
     result = cmu_register(phantom, records)
@@ -117,7 +123,9 @@ def test_bad_probes_are_left_out_with_reasons(phantom):
 
 
 def test_too_few_duplicate_and_nan_probes_are_errors(phantom):
-    records = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0)
+    records = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0
+    )
     with pytest.raises(RegistrationError, match="need at least 3"):
         cmu_register(phantom, records[:2])
     for r in records:
@@ -129,7 +137,9 @@ def test_too_few_duplicate_and_nan_probes_are_errors(phantom):
         cmu_register(phantom, copies + copies[:1])
     copies[1].probe_id = 99
     with pytest.raises(RegistrationError, match="identical measurements"):
-        cmu_register(phantom, copies + [copies[1].__class__(**{**copies[1].__dict__, "probe_id": 100})])
+        cmu_register(
+            phantom, copies + [copies[1].__class__(**{**copies[1].__dict__, "probe_id": 100})]
+        )
     with pytest.raises(RegistrationError, match="rigid"):
         cmu_register(phantom, copies, initial_guesses=[np.diag([1.0, 1.0, -1.0, 1.0])])
 

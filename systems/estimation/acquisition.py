@@ -55,9 +55,7 @@ def log_expected_improvement(mean, std, best_f, maximize=True):
     log_h[direct] = np.log(np.exp(log_phi[direct]) + zd * ndtr(zd))
     mills = positive & (z <= -6.0) & (z > -1e3)
     x = -z[mills]
-    log_h[mills] = log_phi[mills] + np.log1p(
-        -x * np.sqrt(np.pi / 2) * erfcx(x / np.sqrt(2))
-    )
+    log_h[mills] = log_phi[mills] + np.log1p(-x * np.sqrt(np.pi / 2) * erfcx(x / np.sqrt(2)))
     tail = positive & (z <= -1e3)
     zi2 = 1.0 / z[tail] ** 2
     log_h[tail] = log_phi[tail] + np.log(zi2) + np.log1p(-3.0 * zi2 + 15.0 * zi2**2)

@@ -18,9 +18,7 @@ class RegionOfInterest:
     def __init__(self, vertices):
         v = np.asarray(vertices, dtype=float)
         if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
-            raise ValueError(
-                f"an ROI needs at least 3 (x, y) vertices; got shape {v.shape}"
-            )
+            raise ValueError(f"an ROI needs at least 3 (x, y) vertices; got shape {v.shape}")
         if not np.all(np.isfinite(v)):
             raise ValueError("the ROI's vertices contain NaN or infinity")
         if np.allclose(v[0], v[-1]):
@@ -71,9 +69,7 @@ class RegionOfInterest:
         p = np.atleast_2d(np.asarray(points, dtype=float))[:, None, :]
         a = self.vertices[None]
         ab = np.roll(self.vertices, -1, axis=0)[None] - a
-        t = np.clip(
-            np.sum((p - a) * ab, axis=2) / np.sum(ab * ab, axis=2), 0.0, 1.0
-        )
+        t = np.clip(np.sum((p - a) * ab, axis=2) / np.sum(ab * ab, axis=2), 0.0, 1.0)
         closest = a + t[..., None] * ab
         return np.min(np.linalg.norm(p - closest, axis=2), axis=1)
 
@@ -149,9 +145,7 @@ class RegionOfInterest:
         lo, hi = self.bounds
         scale = np.max(hi - lo)
         rng = np.random.default_rng(seed)
-        centres, _ = kmeans2(
-            (dense - lo) / scale, count, iter=50, minit="++", seed=rng
-        )
+        centres, _ = kmeans2((dense - lo) / scale, count, iter=50, minit="++", seed=rng)
         centres = centres * scale + lo
         # A centroid of a non-convex cell can fall outside: snap it back.
         outside = np.flatnonzero(~self.contains(centres))

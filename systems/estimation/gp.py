@@ -133,9 +133,7 @@ class StiffnessGP:
             return self.fit(np.empty((0, x.shape[1])), np.empty(0)).add(x[0], y)
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (self._d,):
-            raise ValueError(
-                f"x has {x.size} coordinates but the GP was fitted on {self._d}"
-            )
+            raise ValueError(f"x has {x.size} coordinates but the GP was fitted on {self._d}")
         if not (np.all(np.isfinite(x)) and np.isfinite(y)):
             raise ValueError(f"observation ({x}, {y}) is not finite: drop it first")
         n = self._n
@@ -196,9 +194,7 @@ class StiffnessGP:
         n = getattr(self, "_n", 0)
         m, s = self._normalization()
         if n:
-            W = solve_triangular(
-                self._L[:n, :n], self._kernel(self._X[:n], X), lower=True
-            )
+            W = solve_triangular(self._L[:n, :n], self._kernel(self._X[:n], X), lower=True)
             mean = m + s * (W.T @ self._beta_norm())
         else:
             W = np.zeros((0, len(X)))

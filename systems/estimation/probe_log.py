@@ -88,8 +88,7 @@ class ProbeRecord:
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(
-                f"probe {self.probe_id}: status {self.status!r} is not one of "
-                f"{STATUSES}"
+                f"probe {self.probe_id}: status {self.status!r} is not one of {STATUSES}"
             )
         self.target = np.asarray(self.target, dtype=float).reshape(3)
         self.contact_point = np.asarray(self.contact_point, dtype=float).reshape(3)
@@ -98,9 +97,7 @@ class ProbeRecord:
         self.forces = np.asarray(self.forces, dtype=float).reshape(-1, 3)
         k = len(self.positions)
         if len(self.forces) != k:
-            raise ValueError(
-                f"probe {self.probe_id}: {k} positions but {len(self.forces)} forces"
-            )
+            raise ValueError(f"probe {self.probe_id}: {k} positions but {len(self.forces)} forces")
         times = np.asarray(self.times, dtype=float).reshape(-1)
         self.times = times if len(times) == k else np.full(k, np.nan)
 
@@ -206,8 +203,7 @@ def read_probe_log(path):
         missing = [c for c in COLUMNS if c not in header]
         if missing:
             raise ProbeLogError(
-                f"{path}: line 1: missing columns {missing}; a probe log has "
-                f"{COLUMNS}"
+                f"{path}: line 1: missing columns {missing}; a probe log has {COLUMNS}"
             )
         index = {c: header.index(c) for c in COLUMNS}
         for line, row in enumerate(reader, start=2):
@@ -223,11 +219,7 @@ def read_probe_log(path):
                 continue
             pid = values["probe_id"]
             probe = probes.setdefault(pid, {"first": values, "lines": [], "rows": []})
-            mismatch = [
-                c
-                for c in _PER_PROBE
-                if not _same(values[c], probe["first"][c])
-            ]
+            mismatch = [c for c in _PER_PROBE if not _same(values[c], probe["first"][c])]
             if mismatch:
                 errors.append(
                     f"line {line}: probe {pid} changes its per-probe columns "

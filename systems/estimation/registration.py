@@ -25,6 +25,9 @@ from systems.estimation.pose import (
 )
 from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
 
+_TEN_DEGREES = np.radians(10.0)
+_FIFTEEN_DEGREES = np.radians(15.0)
+
 
 class RegistrationError(ValueError):
     """The registration cannot be computed from this input; says why."""
@@ -96,9 +99,7 @@ class SurfaceModel:
         try:
             mesh = trimesh.load(path, force=None, process=True)
         except Exception as err:  # trimesh raises many types for a bad file
-            raise RegistrationError(
-                f"{path} could not be read as a triangle mesh: {err}"
-            ) from err
+            raise RegistrationError(f"{path} could not be read as a triangle mesh: {err}") from err
         model = cls(mesh)
         if scale != 1.0:
             model = cls(model.mesh.copy().apply_scale(scale))
@@ -173,9 +174,7 @@ class CompatibleSet:
     normal: np.ndarray
 
 
-def collect_compatible_sets(
-    records, radius=0.5e-3, max_angle=np.radians(10.0), min_samples=3
-):
+def collect_compatible_sets(records, radius=0.5e-3, max_angle=_TEN_DEGREES, min_samples=3):
     """Group probes into compatible sets and fit a stiffness to each.
 
     The paper's three conditions: different force magnitudes, spatially
@@ -210,19 +209,16 @@ def collect_compatible_sets(
     for r, n in usable:
         for g in groups:
             r0, n0 = g[0]
-            if (
-                np.linalg.norm(r.contact_point - r0.contact_point) <= radius
-                and np.dot(n, n0) >= np.cos(max_angle)
-            ):
+            if np.linalg.norm(r.contact_point - r0.contact_point) <= radius and np.dot(
+                n, n0
+            ) >= np.cos(max_angle):
                 g.append((r, n))
                 break
         else:
             groups.append([(r, n)])
     sets = []
     for g in groups:
-        depths = np.concatenate(
-            [probe_depths(r.positions, r.contact_point, n) for r, n in g]
-        )
+        depths = np.concatenate([probe_depths(r.positions, r.contact_point, n) for r, n in g])
         forces = np.concatenate([normal_forces(r.forces, n) for r, n in g])
         fit = fit_stiffness(depths, forces, min_samples=min_samples)
         ids = [r.probe_id for r, _ in g]
@@ -231,8 +227,7 @@ def collect_compatible_sets(
             continue
         if fit.slope_N_per_m <= 0:
             rejected.extend(
-                (i, f"non-positive stiffness {fit.slope_N_per_m:.3g} N/m")
-                for i in ids
+                (i, f"non-positive stiffness {fit.slope_N_per_m:.3g} N/m") for i in ids
             )
             continue
         normal = np.mean([n for _, n in g], axis=0)
@@ -316,7 +311,7 @@ class RegistrationResult:
         )
 
 
-def default_initial_guesses(T0, points, angle=np.radians(15.0), shift=10e-3):
+def default_initial_guesses(T0, points, angle=_FIFTEEN_DEGREES, shift=10e-3):
     """T0 and 14 perturbations of it: the seeds of the multi-start CMU.
 
     The local minima of ICP on an organ are mostly rotations that trade
@@ -372,27 +367,25 @@ def _from_vector(x):
 def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
     """Iterate correspondence and Arun's minimization from one seed.
 
-    Plain ICP iterations (Arun's step is a fixed-point map T -> G(T)) crawl
-    along a smooth organ's tangent directions. We apply Anderson
-    acceleration to that map (Pavlov et al., "AA-ICP", ICRA 2018) with
-    their safeguard: an accelerated pose is kept only if its residual is
-    below the last accepted one; otherwise the plain Arun step is taken and
-    the history restarts. Every step is still an Arun minimization; the
-    acceleration only extrapolates between them.
+    Arun's step is a fixed-point map T -> G(T), and plain ICP iterations of
+    it crawl along a smooth organ's tangent directions (200 iterations did
+    not converge on the phantom). We apply Anderson acceleration to that map
+    (Pavlov et al., "AA-ICP", ICRA 2018): the next pose extrapolates the last
+    ``memory`` Arun steps. An extrapolated pose is kept only if the Arun step
+    taken from it is shorter than the last plain one (the fixed-point
+    residual falls); otherwise the plain step is taken and the history
+    restarts. Every step is still an Arun minimization.
+
+    Returns:
+        (T, residuals (k,), normals (k, 3) at the solution, iterations,
+        converged).
     """
 
-    def evaluate(T):
+    def arun_step(T):
         Q = transform_points(T, P)
         closest, normals, _, _ = surface.closest(Q)
-        targets = closest - normals * (F / c)[:, None]
-        energy = float(np.mean(np.sum((targets - Q) ** 2, axis=1)))
-        return energy, arun(P, targets), normals
+        return _to_vector(arun(P, closest - normals * (F / c)[:, None]))
 
-    x = _to_vector(T)
-    energy, T_step, normals = evaluate(T)
-    history_g, history_f = [], []
-    converged = False
-    it = 0
     scale = max(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1))), 1e-9)
 
     def size(dx):
@@ -400,8 +393,13 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
         # RMS radius, plus translation, m.
         return np.linalg.norm(dx[:3]) * scale + np.linalg.norm(dx[3:])
 
-    for it in range(1, max_iterations + 1):
-        g = _to_vector(T_step)
+    x = _to_vector(T)
+    g = arun_step(T)
+    history_g, history_f = [], []
+    converged = False
+    iterations = 0
+    while iterations < max_iterations and not converged:
+        iterations += 1
         history_g.append(g)
         history_f.append(g - x)
         del history_g[: -memory - 1], history_f[: -memory - 1]
@@ -411,21 +409,18 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
             dG = np.diff(history_g, axis=0)
             gamma = np.linalg.lstsq(dF.T, history_f[-1], rcond=None)[0]
             x_next = g - dG.T @ gamma
-        next_energy, next_step, next_normals = evaluate(_from_vector(x_next))
-        if x_next is not g and size(_to_vector(next_step) - x_next) > size(g - x):
+        g_next = arun_step(_from_vector(x_next))
+        if x_next is not g and size(g_next - x_next) > size(g - x):
             x_next = g
-            next_energy, next_step, next_normals = evaluate(T_step)
-            history_g, history_f = [g], [g - x]
-        moved = size(x_next - x)
-        x, energy, T_step, normals = x_next, next_energy, next_step, next_normals
-        if moved < tolerance:
-            converged = True
-            break
+            g_next = arun_step(_from_vector(g))
+            history_g, history_f = [], []
+        converged = bool(size(x_next - x) < tolerance)
+        x, g = x_next, g_next
     T = _from_vector(x)
     Q = transform_points(T, P)
     closest, normals, _, _ = surface.closest(Q)
     residuals = np.linalg.norm(closest - normals * (F / c)[:, None] - Q, axis=1)
-    return T, residuals, normals, it, converged
+    return T, residuals, normals, iterations, converged
 
 
 def observability(points_C, normals_C):
@@ -454,7 +449,7 @@ def cmu_register(
     max_iterations=200,
     tolerance=1e-6,
     radius=0.5e-3,
-    max_angle=np.radians(10.0),
+    max_angle=_TEN_DEGREES,
     unobservable_ratio=1e-9,
 ):
     """Register probed points to a CAD surface with the CMU.
@@ -548,8 +543,14 @@ def cmu_register(
 
 
 def _describe_unobservable(eigvals, eigvecs, ratio):
-    names = ["rotation about x", "rotation about y", "rotation about z",
-             "translation along x", "translation along y", "translation along z"]
+    names = [
+        "rotation about x",
+        "rotation about y",
+        "rotation about z",
+        "translation along x",
+        "translation along y",
+        "translation along z",
+    ]
     free = eigvecs[:, eigvals < ratio * eigvals[-1]]
     weight = np.sum(free**2, axis=1)
     parts = [names[i] for i in np.argsort(-weight) if weight[i] > 0.2]

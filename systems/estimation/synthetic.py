@@ -75,8 +75,15 @@ def simulate_probes(
         target_R = np.array([target[0], target[1], np.nan])
         if not hit[i]:
             records.append(
-                ProbeRecord(pid, "no_contact", target_R, [np.nan] * 3, [np.nan] * 3,
-                            probe_radius=probe_radius, note="target misses the organ")
+                ProbeRecord(
+                    pid,
+                    "no_contact",
+                    target_R,
+                    [np.nan] * 3,
+                    [np.nan] * 3,
+                    probe_radius=probe_radius,
+                    note="target misses the organ",
+                )
             )
             continue
         n_C = normals_C[i]
@@ -98,11 +105,33 @@ def simulate_probes(
                 if position_noise
                 else p_R,
                 normal=n_meas / np.linalg.norm(n_meas),
-                positions=points_R
-                + rng.normal(scale=position_noise, size=points_R.shape),
+                positions=points_R + rng.normal(scale=position_noise, size=points_R.shape),
                 forces=forces_R + rng.normal(scale=force_noise, size=forces_R.shape),
                 times=np.arange(len(depths), dtype=float),
                 probe_radius=probe_radius,
             )
         )
     return records
+
+
+def artery_stiffness(
+    points_C, base=500.0, contrast=5.0, width=3e-3, start=(-0.03, -0.015), end=(0.03, 0.015)
+):
+    """A stiff tube under the phantom's top: the paper's mock artery.
+
+    Stiffness ``base`` (N/m, a line-fit slope of several hundred N/m as in the
+    simulated scenarios) rising to ``contrast`` times it along a straight
+    artery between ``start`` and ``end`` (x, y in the CAD frame, m), with a
+    Gaussian profile of std ``width`` across it.
+
+    Args:
+        points_C: (k, 3) surface points in the CAD frame, m.
+
+    Returns:
+        (k,) stiffness, N/m.
+    """
+    p = np.atleast_2d(points_C)[:, :2]
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    t = np.clip((p - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    d = np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+    return base * (1.0 + (contrast - 1.0) * np.exp(-0.5 * (d / width) ** 2))

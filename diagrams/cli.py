@@ -1,0 +1,249 @@
+"""The ``palpate`` command line."""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+# SI inside; the command line speaks the paper's mm and degrees.
+MM = 1e-3
+
+
+def _register_result_json(result, mesh_path, probes_path):
+    from systems.estimation.pose import pose_parameters_mm_deg
+
+    params = pose_parameters_mm_deg(result.transform)
+    set_rms = result.set_rms()
+    return {
+        "mesh": os.fspath(mesh_path) if mesh_path else None,
+        "probes": os.fspath(probes_path) if probes_path else None,
+        "transform_X_CR": result.transform.tolist(),
+        "parameters": dict(
+            zip(
+                ["x_mm", "y_mm", "z_mm", "theta_x_deg", "theta_y_deg", "theta_z_deg"],
+                [float(v) for v in params],
+                strict=True,
+            )
+        ),
+        "convention": "X_CR maps tool-frame points into the CAD frame; "
+        "R = Rz(theta_z) Ry(theta_y) Rx(theta_x)",
+        "residual_rms_mm": result.rms / MM,
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "condition_number": result.condition_number,
+        "seed_index": result.seed_index,
+        "probes_used": int(sum(len(s.probe_ids) for s in result.sets)),
+        "sets": [
+            {
+                "probe_ids": s.probe_ids,
+                "stiffness_N_per_m": s.stiffness,
+                "residual_rms_mm": float(r / MM),
+            }
+            for s, r in zip(result.sets, set_rms, strict=True)
+        ],
+        "rejected": [{"probe_id": i, "reason": why} for i, why in result.rejected],
+    }
+
+
+def cmd_register(args):
+    from systems.estimation.pose import pose_from_parameters
+    from systems.estimation.probe_log import read_probe_log
+    from systems.estimation.registration import SurfaceModel, cmu_register
+
+    scale = {"m": 1.0, "mm": MM}[args.mesh_units]
+    surface = SurfaceModel.load(args.mesh, scale=scale)
+    records = read_probe_log(args.probes)
+    guess = None
+    if args.initial_guess is not None:
+        g = np.asarray(args.initial_guess, dtype=float)
+        guess = pose_from_parameters(np.concatenate([g[:3] * MM, np.radians(g[3:])]))
+    t0 = time.perf_counter()
+    result = cmu_register(surface, records, initial_guess=guess)
+    out = _register_result_json(result, args.mesh, args.probes)
+    out["wall_time_s"] = time.perf_counter() - t0
+    _write_json(args.out, out)
+    p = out["parameters"]
+    print(
+        f"registered {out['probes_used']} probes ({len(result.rejected)} left out) "
+        f"in {out['wall_time_s']:.2f} s: "
+        f"x {p['x_mm']:.2f} y {p['y_mm']:.2f} z {p['z_mm']:.2f} mm, "
+        f"theta {p['theta_x_deg']:.2f} {p['theta_y_deg']:.2f} {p['theta_z_deg']:.2f} deg, "
+        f"residual RMS {out['residual_rms_mm']:.3f} mm, "
+        f"condition number {result.condition_number:.1f}"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_demo(args):
+    """BO-guided probing and CMU registration on the generated phantom, no Drake."""
+    from models.organs import phantom_organ
+    from systems.estimation.domain import RegionOfInterest
+    from systems.estimation.metrics import map_metrics, registration_rms
+    from systems.estimation.planner import ProbePlanner
+    from systems.estimation.pose import (
+        invert,
+        pose_from_parameters,
+        pose_parameters_mm_deg,
+        transform_points,
+    )
+    from systems.estimation.probe_log import ProbeLogWriter
+    from systems.estimation.registration import SurfaceModel, cmu_register
+    from systems.estimation.stiffness import fit_probe_stiffness
+    from systems.estimation.synthetic import artery_stiffness, simulate_probes
+
+    os.makedirs(args.out, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    mesh = phantom_organ()
+    mesh_path = os.path.join(args.out, "phantom.obj")
+    mesh.export(mesh_path)
+    surface = SurfaceModel(mesh)
+    # The paper's Examples 1-3 pose of the tool frame in the CAD frame.
+    X_CR = pose_from_parameters([5 * MM, 10 * MM, -15 * MM, 0.2, -0.2, 0.1])
+    c_R = transform_points(invert(X_CR), np.zeros((1, 3)))[0]
+    roi = RegionOfInterest.rectangle(c_R[0] - 0.02, c_R[0] + 0.02, c_R[1] - 0.02, c_R[1] + 0.02)
+    noise = (
+        dict(position_noise=0.3 * MM, force_noise=0.1, normal_noise=0.02)
+        if args.noise == "paper"
+        else {}
+    )
+    planner = ProbePlanner(roi, strategy=args.strategy, seed=args.seed)
+    log_path = os.path.join(args.out, "probes.csv")
+    if os.path.exists(log_path):
+        os.remove(log_path)
+    records = []
+    t0 = time.perf_counter()
+    with ProbeLogWriter(log_path) as log:
+        for k in range(args.probes):
+            target = planner.next_target()
+            (record,) = simulate_probes(
+                surface, X_CR, target[None], artery_stiffness, rng=rng, first_id=k, **noise
+            )
+            log.write(record)
+            records.append(record)
+            if record.status == "ok":
+                fit = fit_probe_stiffness(
+                    record.positions, record.forces, record.contact_point, record.normal
+                )
+                planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+    t_probe = time.perf_counter() - t0
+    result = cmu_register(surface, records)
+    out = _register_result_json(result, mesh_path, log_path)
+    points = np.vstack([r.positions for r in records if r.status == "ok"])
+    rms = registration_rms(result.transform, X_CR, points)
+    # Ground truth in the tool frame: the field at the surface below each cell.
+    grid = planner.candidates
+    origins = transform_points(X_CR, np.column_stack([grid, np.full(len(grid), 0.2)]))
+    hits, _, hit = surface.raycast(origins, np.tile(X_CR[:3, :3] @ [0, 0, -1.0], (len(grid), 1)))
+    truth = artery_stiffness(hits[hit])
+    estimate, _ = planner.stiffness_map()
+    metrics = map_metrics(estimate[hit], truth)
+    out.update(
+        {
+            "true_parameters": dict(
+                zip(
+                    out["parameters"],
+                    [float(v) for v in pose_parameters_mm_deg(X_CR)],
+                    strict=True,
+                )
+            ),
+            "registration_rms_mm": rms / MM,
+            "map": {
+                "rmse_N_per_m": metrics.rmse,
+                "stiff_threshold_N_per_m": metrics.threshold,
+                "iou": metrics.iou,
+                "f1": metrics.f1,
+                "recall": metrics.recall,
+            },
+            "strategy": args.strategy,
+            "seed": args.seed,
+            "noise": args.noise,
+            "probing_and_gp_wall_time_s": t_probe,
+        }
+    )
+    summary = os.path.join(args.out, "summary.json")
+    _write_json(summary, out)
+    print(
+        f"{args.probes} probes ({args.strategy}, noise {args.noise}) on the generated "
+        f"phantom: registration RMS {rms / MM:.3f} mm against the true pose "
+        f"(residual {result.rms / MM:.3f} mm, condition number "
+        f"{result.condition_number:.1f}); stiffness map RMSE {metrics.rmse:.0f} N/m, "
+        f"stiff-region IoU {metrics.iou:.2f}, F1 {metrics.f1:.2f}"
+    )
+    print(f"results in {args.out}: probes.csv (probe log), phantom.obj, summary.json")
+    return 0
+
+
+def _write_json(path, data):
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+
+
+def make_parser():
+    parser = argparse.ArgumentParser(
+        prog="palpate",
+        description="Autonomous robotic palpation: BO-guided probing, stiffness "
+        "mapping and CAD registration.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    reg = sub.add_parser("register", help="CMU registration of a probe log to a CAD mesh")
+    reg.add_argument("--mesh", required=True, help="organ surface mesh (OBJ/STL/PLY)")
+    reg.add_argument(
+        "--mesh-units",
+        choices=["m", "mm"],
+        default="m",
+        help="length unit of the mesh file (default m)",
+    )
+    reg.add_argument("--probes", required=True, help="probe log CSV (see README)")
+    reg.add_argument("--out", required=True, help="result JSON to write")
+    reg.add_argument(
+        "--initial-guess",
+        nargs=6,
+        type=float,
+        metavar="V",
+        help="x y z (mm) theta_x theta_y theta_z (deg); default identity",
+    )
+    reg.set_defaults(func=cmd_register)
+
+    demo = sub.add_parser(
+        "demo",
+        help="BO-guided probing and registration on the generated phantom "
+        "(the estimation core alone, no Drake)",
+    )
+    demo.add_argument("--out", default="results/demo", help="output folder")
+    demo.add_argument("--probes", type=int, default=119, help="probe budget (default 119)")
+    demo.add_argument(
+        "--strategy", default="ei", choices=["ei", "ucb", "maxvar", "uniform", "grid"]
+    )
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--noise",
+        choices=["paper", "none"],
+        default="paper",
+        help="the paper's Example 2 noise (0.3 mm, 0.1 N) or none",
+    )
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv=None):
+    from systems.estimation.probe_log import ProbeLogError
+    from systems.estimation.registration import RegistrationError
+
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ProbeLogError, RegistrationError, FileNotFoundError) as err:
+        print(f"palpate {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

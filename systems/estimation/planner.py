@@ -1,0 +1,66 @@
+"""Where to probe next: the initial design, then a strategy on the GP posterior."""
+
+import numpy as np
+
+from systems.estimation.acquisition import ProbingStrategy, make_strategy
+from systems.estimation.gp import StiffnessGP
+
+
+class ProbePlanner:
+    """The Bayesian-optimization loop of Ayvali et al., Fig. 4.
+
+    Proposes the initial design first (the ROI's boundary and interior
+    points), then the strategy's choice among the ROI's candidate grid; each
+    observed stiffness is added to the GP incrementally.
+
+    Args:
+        roi: ``RegionOfInterest`` in the tool frame.
+        strategy: A ``ProbingStrategy`` or its name (``ei``, ``ucb``,
+            ``maxvar``, ``uniform``, ``grid``).
+        gp: The ``StiffnessGP`` (default: the paper's, l = 3 mm).
+        grid_n: Candidate grid points along each side of the ROI's box.
+        n_interior: Interior points of the initial design (default: the
+            paper's 15 for a rectangle, 12 for a polygon).
+        seed: Seed of the strategy's random choices.
+    """
+
+    def __init__(self, roi, strategy="ei", gp=None, grid_n=100, n_interior=None, seed=0):
+        self.roi = roi
+        self.strategy = (
+            strategy if isinstance(strategy, ProbingStrategy) else make_strategy(strategy)
+        )
+        self.gp = gp if gp is not None else StiffnessGP()
+        self.candidates = roi.grid(n=grid_n)
+        self.gp.set_prediction_grid(self.candidates)
+        self.initial = roi.initial_design(n_interior=n_interior)
+        self.rng = np.random.default_rng(seed)
+        self.n_proposed = 0
+
+    @property
+    def n_placed(self):
+        """Probes placed by the strategy (after the initial design)."""
+        return max(0, self.n_proposed - len(self.initial))
+
+    def next_target(self):
+        """The (x, y) of the next probe, m."""
+        if self.n_proposed < len(self.initial):
+            target = self.initial[self.n_proposed]
+        elif self.gp.n_samples_ == 0:
+            target = self.candidates[self.rng.integers(len(self.candidates))]
+        else:
+            mean, std = self.gp.predict_grid(return_std=True)
+            i = self.strategy.propose(
+                mean, std, self.candidates, self.gp.y_train_, self.n_placed, self.rng
+            )
+            target = self.candidates[i]
+        self.n_proposed += 1
+        return np.array(target, dtype=float)
+
+    def observe(self, xy, stiffness):
+        """Add a probe's stiffness at its contact (x, y); NaN is skipped."""
+        if np.isfinite(stiffness) and np.all(np.isfinite(xy)):
+            self.gp.add(np.asarray(xy, dtype=float)[:2], float(stiffness))
+
+    def stiffness_map(self):
+        """Posterior mean and std on the candidate grid, N/m."""
+        return self.gp.predict_grid(return_std=True)
