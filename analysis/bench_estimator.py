@@ -18,26 +18,21 @@ import numpy as np
 
 from models.organs import phantom_organ
 from systems.estimation.acquisition import log_expected_improvement
-from systems.estimation.domain import RegionOfInterest
 from systems.estimation.gp import StiffnessGP
-from systems.estimation.pose import invert, pose_from_parameters, transform_points
 from systems.estimation.registration import SurfaceModel, cmu_step, collect_compatible_sets
-from systems.estimation.synthetic import artery_stiffness, simulate_probes
+from systems.estimation.synthetic import (
+    PAPER_NOISE,
+    PAPER_X_CR,
+    artery_stiffness,
+    roi_over_apex,
+    simulate_probes,
+)
 
 
 def make_probes(surface, X_CR, roi, n, rng):
     lo, hi = roi.bounds
     targets = rng.uniform(lo, hi, size=(n, 2))
-    records = simulate_probes(
-        surface,
-        X_CR,
-        targets,
-        artery_stiffness,
-        position_noise=0.3e-3,
-        force_noise=0.1,
-        normal_noise=0.02,
-        rng=rng,
-    )
+    records = simulate_probes(surface, X_CR, targets, artery_stiffness, rng=rng, **PAPER_NOISE)
     # One set per probe (no merging of nearby repeats) so that n probes are n
     # GP points.
     sets, _ = collect_compatible_sets(records, radius=0.0)
@@ -95,9 +90,8 @@ def main(argv=None):
 
     rng = np.random.default_rng(0)
     surface = SurfaceModel(phantom_organ())
-    X_CR = pose_from_parameters([5e-3, 10e-3, -15e-3, 0.2, -0.2, 0.1])
-    c = transform_points(invert(X_CR), np.zeros((1, 3)))[0]
-    roi = RegionOfInterest.rectangle(c[0] - 0.02, c[0] + 0.02, c[1] - 0.02, c[1] + 0.02)
+    X_CR = PAPER_X_CR
+    roi = roi_over_apex(X_CR)
     grid = roi.grid(n=100)
     data = make_probes(surface, X_CR, roi, max(args.sizes), rng)
 

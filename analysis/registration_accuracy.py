@@ -18,29 +18,23 @@ import argparse
 import time
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from models.organs import phantom_organ
-from systems.estimation.domain import RegionOfInterest
 from systems.estimation.metrics import registration_rms
-from systems.estimation.pose import invert, pose_from_parameters, transform_points
 from systems.estimation.registration import RegistrationError, SurfaceModel, cmu_register
-from systems.estimation.synthetic import simulate_probes
-
-PAPER_X_CR = pose_from_parameters([5e-3, 10e-3, -15e-3, 0.2, -0.2, 0.1])
-PAPER_NOISE = dict(position_noise=0.3e-3, force_noise=0.1, normal_noise=0.02)
-
-
-def roi_on_top(X_CR, half=0.02):
-    c = transform_points(invert(X_CR), np.zeros((1, 3)))[0]
-    return RegionOfInterest.rectangle(c[0] - half, c[0] + half, c[1] - half, c[1] + half)
+from systems.estimation.synthetic import (
+    PAPER_NOISE,
+    PAPER_X_CR,
+    design_then_uniform,
+    random_pose,
+    roi_over_apex,
+    simulate_probes,
+)
 
 
 def run(surface, X_CR, stiffness, noise, seed, n=119):
     rng = np.random.default_rng(seed)
-    roi = roi_on_top(X_CR)
-    lo, hi = roi.bounds
-    targets = np.vstack([roi.initial_design(), rng.uniform(lo, hi, size=(n - 19, 2))])
+    targets = design_then_uniform(roi_over_apex(X_CR), n, rng)
     records = simulate_probes(
         surface, X_CR, targets, stiffness, rng=rng, **(PAPER_NOISE if noise else {})
     )
@@ -50,18 +44,6 @@ def run(surface, X_CR, stiffness, noise, seed, n=119):
     except RegistrationError:
         return np.inf, np.nan
     return registration_rms(result.transform, X_CR, points), result.condition_number
-
-
-def random_pose(rng, max_angle=0.349, max_shift=0.02):
-    # 0.349 rad = 20 degrees.
-    axis = rng.normal(size=3)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(
-        axis / np.linalg.norm(axis) * rng.uniform(0, max_angle)
-    ).as_matrix()
-    shift = rng.normal(size=3)
-    T[:3, 3] = shift / np.linalg.norm(shift) * rng.uniform(0, max_shift)
-    return T
 
 
 def summary(values):

@@ -81,19 +81,20 @@ def cmd_register(args):
 def cmd_demo(args):
     """BO-guided probing and CMU registration on the generated phantom, no Drake."""
     from models.organs import phantom_organ
-    from systems.estimation.domain import RegionOfInterest
     from systems.estimation.metrics import map_metrics, registration_rms
     from systems.estimation.planner import ProbePlanner
-    from systems.estimation.pose import (
-        invert,
-        pose_from_parameters,
-        pose_parameters_mm_deg,
-        transform_points,
-    )
+    from systems.estimation.pose import pose_parameters_mm_deg
     from systems.estimation.probe_log import ProbeLogWriter
     from systems.estimation.registration import SurfaceModel, cmu_register
     from systems.estimation.stiffness import fit_probe_stiffness
-    from systems.estimation.synthetic import artery_stiffness, simulate_probes
+    from systems.estimation.synthetic import (
+        PAPER_NOISE,
+        PAPER_X_CR,
+        artery_stiffness,
+        roi_over_apex,
+        simulate_probes,
+        surface_below,
+    )
 
     os.makedirs(args.out, exist_ok=True)
     rng = np.random.default_rng(args.seed)
@@ -102,14 +103,9 @@ def cmd_demo(args):
     mesh.export(mesh_path)
     surface = SurfaceModel(mesh)
     # The paper's Examples 1-3 pose of the tool frame in the CAD frame.
-    X_CR = pose_from_parameters([5 * MM, 10 * MM, -15 * MM, 0.2, -0.2, 0.1])
-    c_R = transform_points(invert(X_CR), np.zeros((1, 3)))[0]
-    roi = RegionOfInterest.rectangle(c_R[0] - 0.02, c_R[0] + 0.02, c_R[1] - 0.02, c_R[1] + 0.02)
-    noise = (
-        dict(position_noise=0.3 * MM, force_noise=0.1, normal_noise=0.02)
-        if args.noise == "paper"
-        else {}
-    )
+    X_CR = PAPER_X_CR
+    roi = roi_over_apex(X_CR)
+    noise = PAPER_NOISE if args.noise == "paper" else {}
     planner = ProbePlanner(roi, strategy=args.strategy, seed=args.seed)
     log_path = os.path.join(args.out, "probes.csv")
     if os.path.exists(log_path):
@@ -136,8 +132,7 @@ def cmd_demo(args):
     rms = registration_rms(result.transform, X_CR, points)
     # Ground truth in the tool frame: the field at the surface below each cell.
     grid = planner.candidates
-    origins = transform_points(X_CR, np.column_stack([grid, np.full(len(grid), 0.2)]))
-    hits, _, hit = surface.raycast(origins, np.tile(X_CR[:3, :3] @ [0, 0, -1.0], (len(grid), 1)))
+    hits, _, hit = surface_below(surface, X_CR, grid)
     truth = artery_stiffness(hits[hit])
     estimate, _ = planner.stiffness_map()
     metrics = map_metrics(estimate[hit], truth)

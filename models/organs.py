@@ -16,8 +16,8 @@ def phantom_organ(subdivisions=5, lobe_scale=1.0):
     to 30 degrees), so that the top has the curvature variation that makes
     all six pose parameters of a registration observable: over a 40 mm
     square ROI centred on the top the registration's normal matrix has a
-    condition number near 20 (about 100 with 6 and 4 mm lobes, whose noise
-    floor at the paper's 0.3 mm position noise reaches 0.7 mm). Closed and
+    condition number of about 25 (about 100 with 6 and 4 mm lobes, whose
+    noise floor at the paper's 0.3 mm position noise reaches 0.7 mm). Closed and
     watertight; outward normals. The frame C has its origin on the
     ellipsoid's axis at the height of the organ's highest point, z up.
 

@@ -4,13 +4,13 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import PAPER_X_CR, paper_targets, roi_on_top
+from conftest import paper_targets
 
 from diagrams.cli import main
 from models.organs import phantom_organ
 from systems.estimation.pose import pose_parameters_mm_deg
 from systems.estimation.probe_log import write_probe_log
-from systems.estimation.synthetic import simulate_probes
+from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex, simulate_probes
 
 
 def test_register_writes_the_pose_in_table_units(tmp_path, phantom, capsys):
@@ -18,7 +18,7 @@ def test_register_writes_the_pose_in_table_units(tmp_path, phantom, capsys):
     # The mesh in mm, as CAD files usually are: converted at the edge.
     phantom_organ().apply_scale(1e3).export(mesh)
     records = simulate_probes(
-        phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 40), 500.0
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 40), 500.0
     )
     write_probe_log(tmp_path / "log.csv", records)
     out = tmp_path / "result.json"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import trimesh
-from conftest import PAPER_X_CR, paper_targets, roi_on_top
+from conftest import paper_targets
 
 from systems.estimation.metrics import registration_rms
 from systems.estimation.pose import pose_from_parameters, transform_points
@@ -11,12 +11,13 @@ from systems.estimation.registration import (
     arun,
     cmu_register,
 )
-from systems.estimation.synthetic import simulate_probes
-
-# The paper's Example 2 noise: 0.3 mm on positions, 0.1 N on forces. The
-# normal comes from the 0.5 N hold force averaged over about 100 samples:
-# 0.1 / 0.5 / sqrt(100) = 0.02 rad.
-PAPER_NOISE = dict(position_noise=0.3e-3, force_noise=0.1, normal_noise=0.02)
+from systems.estimation.synthetic import (
+    PAPER_NOISE,
+    PAPER_X_CR,
+    random_pose,
+    roi_over_apex,
+    simulate_probes,
+)
 
 
 def probed_points(records):
@@ -61,7 +62,7 @@ def test_cmu_recovers_the_paper_transform(phantom, noise):
     the fall toward 40 N/m).
     """
     rng = np.random.default_rng(11)
-    roi = roi_on_top(PAPER_X_CR)
+    roi = roi_over_apex(PAPER_X_CR)
     records = simulate_probes(
         phantom,
         PAPER_X_CR,
@@ -85,16 +86,8 @@ def test_random_poses_are_recovered_from_the_identity(phantom):
     successes = 0
     trials = 6
     for _ in range(trials):
-        axis = rng.normal(size=3)
-        angle = rng.uniform(0, np.radians(20))
-        shift = rng.normal(size=3)
-        shift *= rng.uniform(0, 0.02) / np.linalg.norm(shift)
-        from scipy.spatial.transform import Rotation
-
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
-        T[:3, 3] = shift
-        records = simulate_probes(phantom, T, paper_targets(roi_on_top(T), 60), 500.0)
+        T = random_pose(rng)
+        records = simulate_probes(phantom, T, paper_targets(roi_over_apex(T), 60), 500.0)
         result = cmu_register(phantom, records)
         successes += registration_rms(result.transform, T, probed_points(records)) < 0.1e-3
     assert successes == trials
@@ -104,14 +97,14 @@ def test_flat_plane_is_unobservable_and_says_so():
     plane = trimesh.creation.box(extents=[0.2, 0.2, 0.02])
     plane.apply_translation([0, 0, -0.01])
     T = pose_from_parameters([1e-3, 2e-3, 0, 0, 0, 0])
-    records = simulate_probes(plane, T, paper_targets(roi_on_top(T), 40), 500.0)
+    records = simulate_probes(plane, T, paper_targets(roi_over_apex(T), 40), 500.0)
     with pytest.raises(RegistrationError, match="translation along"):
         cmu_register(plane, records)
 
 
 def test_bad_probes_are_left_out_with_reasons(phantom):
     records = simulate_probes(
-        phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 30), 500.0
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 30), 500.0
     )
     records[3].positions[2] = np.nan
     records[4].forces[:] = -records[4].forces  # a negative slope
@@ -124,7 +117,7 @@ def test_bad_probes_are_left_out_with_reasons(phantom):
 
 def test_too_few_duplicate_and_nan_probes_are_errors(phantom):
     records = simulate_probes(
-        phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 20), 500.0
     )
     with pytest.raises(RegistrationError, match="need at least 3"):
         cmu_register(phantom, records[:2])
@@ -132,7 +125,9 @@ def test_too_few_duplicate_and_nan_probes_are_errors(phantom):
         r.forces[:] = np.nan
     with pytest.raises(RegistrationError, match="NaN"):
         cmu_register(phantom, records)
-    copies = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi_on_top(PAPER_X_CR), 20), 500.0)
+    copies = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 20), 500.0
+    )
     with pytest.raises(RegistrationError, match="more than once"):
         cmu_register(phantom, copies + copies[:1])
     copies[1].probe_id = 99

@@ -34,7 +34,7 @@ class RegistrationError(ValueError):
 
 
 class SurfaceModel:
-    """A CAD surface mesh with exact closest-point queries and smooth normals.
+    """A CAD surface mesh with exact closest-point queries and their normals.
 
     Closest points come from libigl's AABB tree (built once, exact). The
     normal at a closest point is its triangle's normal: inside a triangle the
@@ -100,10 +100,9 @@ class SurfaceModel:
             mesh = trimesh.load(path, force=None, process=True)
         except Exception as err:  # trimesh raises many types for a bad file
             raise RegistrationError(f"{path} could not be read as a triangle mesh: {err}") from err
-        model = cls(mesh)
-        if scale != 1.0:
-            model = cls(model.mesh.copy().apply_scale(scale))
-        return model
+        if scale != 1.0 and hasattr(mesh, "apply_scale"):
+            mesh.apply_scale(scale)
+        return cls(mesh)
 
     def closest(self, points):
         """Closest surface points and their normals.
@@ -116,9 +115,8 @@ class SurfaceModel:
         """
         P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         d2, face, C = self._tree.squared_distance(self._V, self._F, P)
-        tri = self._V[self._F[face]]
         if self.smooth_normals:
-            w = trimesh.triangles.points_to_barycentric(tri, C)
+            w = trimesh.triangles.points_to_barycentric(self._V[self._F[face]], C)
             n = np.einsum("ij,ijk->ik", w, self._vertex_normals[self._F[face]])
             n /= np.linalg.norm(n, axis=1, keepdims=True)
         else:
@@ -140,9 +138,10 @@ class SurfaceModel:
         # libigl's ray-triangle test has an absolute epsilon that misses
         # triangles of a few square millimetres given in m: cast in mm.
         if self._ray_tree is None:
+            self._V_mm = self._V * 1e3
             self._ray_tree = igl.AABB()
-            self._ray_tree.init(self._V * 1e3, self._F)
-        face, t, _ = self._ray_tree.intersect_ray_first(self._V * 1e3, self._F, O * 1e3, D)
+            self._ray_tree.init(self._V_mm, self._F)
+        face, t, _ = self._ray_tree.intersect_ray_first(self._V_mm, self._F, O * 1e3, D)
         t = t * 1e-3
         hit = face >= 0
         points = np.full(O.shape, np.nan)
@@ -344,11 +343,20 @@ def default_initial_guesses(T0, points, angle=_FIFTEEN_DEGREES, shift=10e-3):
     return guesses
 
 
-def cmu_step(surface, P, F, c, T):
-    """One correspondence + minimization step; returns (T_new, rms before)."""
+def _correspond(surface, P, F, c, T):
+    """The CMU's correspondence step: Q = T p_R and its targets p_C - n_C F / c.
+
+    Returns:
+        (Q (k, 3), targets (k, 3), normals n_C (k, 3)).
+    """
     Q = transform_points(T, P)
     closest, normals, _, _ = surface.closest(Q)
-    targets = closest - normals * (F / c)[:, None]
+    return Q, closest - normals * (F / c)[:, None], normals
+
+
+def cmu_step(surface, P, F, c, T):
+    """One correspondence + minimization step; returns (T_new, rms before)."""
+    Q, targets, _ = _correspond(surface, P, F, c, T)
     rms = float(np.sqrt(np.mean(np.sum((targets - Q) ** 2, axis=1))))
     return arun(P, targets), rms
 
@@ -382,9 +390,7 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
     """
 
     def arun_step(T):
-        Q = transform_points(T, P)
-        closest, normals, _, _ = surface.closest(Q)
-        return _to_vector(arun(P, closest - normals * (F / c)[:, None]))
+        return _to_vector(arun(P, _correspond(surface, P, F, c, T)[1]))
 
     scale = max(np.sqrt(np.mean(np.sum((P - P.mean(axis=0)) ** 2, axis=1))), 1e-9)
 
@@ -417,10 +423,8 @@ def _refine(surface, P, F, c, T, max_iterations, tolerance, memory=5):
         converged = bool(size(x_next - x) < tolerance)
         x, g = x_next, g_next
     T = _from_vector(x)
-    Q = transform_points(T, P)
-    closest, normals, _, _ = surface.closest(Q)
-    residuals = np.linalg.norm(closest - normals * (F / c)[:, None] - Q, axis=1)
-    return T, residuals, normals, iterations, converged
+    Q, targets, normals = _correspond(surface, P, F, c, T)
+    return T, np.linalg.norm(targets - Q, axis=1), normals, iterations, converged
 
 
 def observability(points_C, normals_C):

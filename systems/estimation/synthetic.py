@@ -8,13 +8,88 @@ estimation core against known truth and to demo it without Drake.
 """
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from systems.estimation.pose import invert, transform_points
+from systems.estimation.domain import RegionOfInterest
+from systems.estimation.pose import invert, pose_from_parameters, transform_points
 from systems.estimation.probe_log import ProbeRecord
 from systems.estimation.registration import SurfaceModel
 
 PAPER_DEPTHS = np.arange(1, 11) * 0.3e-3
 """The paper's protocol: 10 steps of 0.3 mm to 3 mm."""
+
+PAPER_X_CR = pose_from_parameters([5e-3, 10e-3, -15e-3, 0.2, -0.2, 0.1])
+"""Table II, Examples 1-3: (5, 10, -15) mm, (11.46, -11.46, 5.73) deg."""
+
+PAPER_NOISE = dict(position_noise=0.3e-3, force_noise=0.1, normal_noise=0.02)
+"""Example 2's noise: 0.3 mm on positions, 0.1 N on forces. The normal comes
+from the 0.5 N hold force averaged over about 100 samples:
+0.1 / 0.5 / sqrt(100) = 0.02 rad (our assumption; the paper does not say)."""
+
+
+_TWENTY_DEGREES = np.radians(20.0)
+
+
+def random_pose(rng, max_angle=_TWENTY_DEGREES, max_shift=0.02):
+    """A random X_CR: a turn of up to ``max_angle`` (rad) about a random axis
+    and a shift of up to ``max_shift`` (m) in a random direction."""
+    axis = rng.normal(size=3)
+    angle = rng.uniform(0, max_angle)
+    shift = rng.normal(size=3)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+    T[:3, 3] = shift / np.linalg.norm(shift) * rng.uniform(0, max_shift)
+    return T
+
+
+def roi_over_apex(X_CR, half_width=0.02):
+    """A square ROI in the tool frame R centred over the CAD frame's origin.
+
+    On ``models.organs.phantom_organ`` that origin is above the organ's top.
+
+    Args:
+        X_CR: 4x4 pose of R in the CAD frame C.
+        half_width: Half the square's side, m.
+    """
+    c = transform_points(invert(X_CR), np.zeros((1, 3)))[0]
+    return RegionOfInterest.rectangle(
+        c[0] - half_width, c[0] + half_width, c[1] - half_width, c[1] + half_width
+    )
+
+
+def design_then_uniform(roi, n_total, rng):
+    """The ROI's initial design, then uniform random targets: ``n_total`` in all.
+
+    Args:
+        roi: ``RegionOfInterest``.
+        n_total: Number of targets (the paper's 119: 19 + 100).
+        rng: ``numpy.random.Generator`` for the uniform part.
+
+    Returns:
+        (n_total, 2) targets, m.
+    """
+    design = roi.initial_design()
+    lo, hi = roi.bounds
+    return np.vstack([design, rng.uniform(lo, hi, size=(n_total - len(design), 2))])
+
+
+def surface_below(surface, X_CR, targets, height=0.2):
+    """Where the surface lies straight below targets in the tool frame's x-y plane.
+
+    Args:
+        surface: ``SurfaceModel`` of the organ in its CAD frame C.
+        X_CR: 4x4 pose of the tool frame R in C.
+        targets: (n, 2) positions in R's x-y plane, m.
+        height: z in R the rays start from, above the organ, m.
+
+    Returns:
+        (points (n, 3) in C, normals (n, 3) in C, hit (n,) bool); NaN where
+        the ray along -z_R misses the organ.
+    """
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    origins_C = transform_points(X_CR, np.column_stack([targets, np.full(len(targets), height)]))
+    down_C = np.tile(X_CR[:3, :3] @ [0.0, 0.0, -1.0], (len(targets), 1))
+    return surface.raycast(origins_C, down_C)
 
 
 def simulate_probes(
@@ -61,16 +136,10 @@ def simulate_probes(
         rng = np.random.default_rng(0)
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
     X_RC = invert(X_CR)
-    R_CR = X_CR[:3, :3]
-    # Rays start well above the organ along -z_R.
-    height = 0.2
-    origins_R = np.column_stack([targets, np.full(len(targets), height)])
-    origins_C = transform_points(X_CR, origins_R)
-    dirs_C = np.tile(R_CR @ [0.0, 0.0, -1.0], (len(targets), 1))
-    hits_C, normals_C, hit = surface.raycast(origins_C, dirs_C)
+    hits_C, normals_C, hit = surface_below(surface, X_CR, targets)
     depths = np.asarray(depths, dtype=float)
     records = []
-    for i, target in enumerate(origins_R):
+    for i, target in enumerate(targets):
         pid = first_id + i
         target_R = np.array([target[0], target[1], np.nan])
         if not hit[i]:
@@ -88,11 +157,11 @@ def simulate_probes(
             continue
         n_C = normals_C[i]
         p_C = hits_C[i]
-        target_R[2] = transform_points(X_RC, p_C[None])[0, 2]
         c = stiffness(p_C[None])[0] if callable(stiffness) else float(stiffness)
         deformed_C = p_C - depths[:, None] * n_C
         n_R = X_RC[:3, :3] @ n_C
         p_R = transform_points(X_RC, p_C[None])[0]
+        target_R[2] = p_R[2]
         points_R = transform_points(X_RC, deformed_C)
         forces_R = (c * depths)[:, None] * n_R
         n_meas = n_R + rng.normal(scale=normal_noise, size=3) if normal_noise else n_R
