@@ -107,3 +107,19 @@ def test_log_ei_is_continuous_where_its_formula_changes():
     for z in (-6.0, -1e3):
         below, above = log_expected_improvement([z - 1e-9, z + 1e-9], [1.0, 1.0], 0.0)
         assert below == pytest.approx(above, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["ei", "ucb", "maxvar", "uniform"])
+def test_planner_chooses_among_available_candidates_only(name):
+    from systems.estimation.planner import ProbePlanner
+
+    roi = RegionOfInterest.rectangle(0, 0.03, 0, 0.02)
+    planner = ProbePlanner(roi, strategy=name, grid_n=30, seed=1)
+    for _ in range(len(planner.initial)):
+        xy = planner.next_target()
+        planner.observe(xy, 500.0 + 2e4 * xy[0])
+    available = planner.candidates[:, 0] < 0.01  # the softest third only
+    for _ in range(10):
+        xy = planner.next_target(available=available)
+        assert xy[0] < 0.01
+        planner.observe(xy + 1e-5, 500.0 + 2e4 * xy[0])

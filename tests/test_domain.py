@@ -46,3 +46,20 @@ def test_non_convex_polygon_keeps_points_inside():
 def test_bad_polygons_are_named(vertices, match):
     with pytest.raises(ValueError, match=match):
         RegionOfInterest(vertices)
+
+
+def test_hull_of_a_probed_grid_drops_its_sliver_vertices():
+    rng = np.random.default_rng(0)
+    X, Y = np.meshgrid(np.arange(0, 40e-3, 2e-3), np.arange(0, 30e-3, 2e-3))
+    points = np.column_stack([X.ravel(), Y.ravel()]) + rng.normal(0, 0.1e-3, (X.size, 2))
+    from scipy.spatial import ConvexHull
+
+    full = ConvexHull(points)
+    roi = RegionOfInterest.hull(points)
+    assert len(roi.vertices) < len(full.vertices) and len(roi.vertices) <= 8
+    assert roi.area > 0.97 * full.volume
+    # Every vertex is a probe, and the region stays inside the data's hull.
+    assert all(np.min(np.linalg.norm(points - v, axis=1)) < 1e-12 for v in roi.vertices)
+    assert RegionOfInterest(points[full.vertices]).contains(roi.grid(n=50)).all()
+    with pytest.raises(ValueError, match="on a line"):
+        RegionOfInterest.hull(np.column_stack([np.arange(5.0), np.arange(5.0)]))

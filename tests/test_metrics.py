@@ -48,7 +48,10 @@ def test_registration_rms_and_pose_errors():
 def test_map_metrics_on_known_regions():
     truth = np.full(100, 100.0)
     truth[:20] = 500.0  # a stiff feature on 20% of the grid
-    assert stiff_threshold(truth) == pytest.approx(300.0)
+    assert stiff_threshold(truth) == pytest.approx(200.0)  # twice the baseline
+    outlier = truth.copy()
+    outlier[0] = 1e5  # one probe at the force limit does not move it
+    assert stiff_threshold(outlier) == pytest.approx(200.0)
     perfect = map_metrics(truth, truth)
     assert perfect.rmse == 0 and perfect.iou == 1 and perfect.f1 == 1
     shifted = np.full(100, 100.0)

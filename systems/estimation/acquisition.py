@@ -1,5 +1,7 @@
 """Acquisition functions and probing strategies that pick the next probe."""
 
+import hashlib
+
 import numpy as np
 from scipy.special import erfcx, log_ndtr, ndtr
 
@@ -89,6 +91,8 @@ class ProbingStrategy:
     """
 
     name = ""
+    # True for a plan fixed in advance (a raster): it sees every candidate.
+    fixed_plan = False
 
     def propose(self, mean, std, candidates, y_observed, n_placed, rng):
         """Index of the next probe in ``candidates``.
@@ -183,13 +187,21 @@ class RasterGrid(ProbingStrategy):
     """
 
     name = "grid"
+    fixed_plan = True
 
     def __init__(self, budget=100):
         self.budget = budget
+        self._cache = (None, None)
 
     def raster(self, candidates):
-        """Indices of the candidates visited, in order."""
+        """Indices of the candidates visited, in order (cached per grid)."""
         c = np.asarray(candidates, dtype=float)
+        key = (c.shape, hashlib.sha1(np.ascontiguousarray(c).tobytes()).hexdigest())
+        if self._cache[0] != key:
+            self._cache = (key, self._raster(c))
+        return self._cache[1]
+
+    def _raster(self, c):
         lo, hi = c.min(axis=0), c.max(axis=0)
         # The candidates are a regular grid: the region's area is their count
         # times the grid's cell area.

@@ -35,6 +35,46 @@ class RegionOfInterest:
         """An axis-aligned rectangle, m."""
         return cls([[x_min, y_min], [x_max, y_min], [x_max, y_max], [x_min, y_max]])
 
+    @classmethod
+    def hull(cls, points, area_tolerance=0.01):
+        """The convex hull of (x, y) points, with its sliver vertices removed.
+
+        Vertices are removed one at a time, the one spanning the smallest
+        triangle with its neighbours first (Visvalingam-Whyatt), while that
+        triangle is below ``area_tolerance`` of the hull's area. Removing a
+        vertex of a convex polygon only shrinks it, so the region stays inside
+        the hull of the points: every point of it is surrounded by data.
+
+        Args:
+            points: (k, 2) positions, m, k >= 3 and not all on a line.
+            area_tolerance: Largest area lost per removed vertex, as a
+                fraction of the hull's area.
+
+        Returns:
+            RegionOfInterest, counter-clockwise.
+        """
+        from scipy.spatial import ConvexHull, QhullError
+
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        p = p[np.all(np.isfinite(p), axis=1)]
+        try:
+            hull = ConvexHull(p)
+        except (QhullError, ValueError) as err:
+            raise ValueError(
+                f"no region spans these {len(p)} points (are they all on a line?): {err}"
+            ) from None
+        v = p[hull.vertices]
+        total = hull.volume  # the area, in 2-D
+        while len(v) > 3:
+            prev, nxt = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0)
+            a, b = v - prev, nxt - prev
+            tri = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+            i = int(np.argmin(tri))
+            if tri[i] >= area_tolerance * total:
+                break
+            v = np.delete(v, i, axis=0)
+        return cls(v)
+
     @property
     def area(self):
         x, y = self.vertices.T

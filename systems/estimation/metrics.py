@@ -34,16 +34,23 @@ def pose_errors(T_estimated, T_true):
     }
 
 
-def stiff_threshold(truth, fraction=0.5):
+def stiff_threshold(truth, contrast=2.0):
     """Stiffness above which the ground truth counts as a stiff feature.
 
-    Halfway (``fraction``) from the tissue's baseline, taken as the median of
-    the ground truth over the ROI (features cover a minority of it), to the
-    ground truth's maximum.
+    ``contrast`` times the tissue's baseline, the median of the ground truth
+    over the ROI (features cover a minority of it). The features this field
+    looks for are 2x to 10x stiffer than their surroundings (tumours, arteries,
+    the real data's 3x to 25x), so "at least twice the baseline" is stiff. A
+    threshold relative to the map's peak (e.g. halfway to the maximum) fails
+    on real maps: the silicone set's two features peak at 7.8x and 25x its
+    baseline, and halfway to the higher peak leaves the weaker feature out.
+
+    Args:
+        truth: (m,) ground-truth stiffness on the grid, N/m.
+        contrast: Ratio to the baseline above which a point is stiff.
     """
     truth = np.asarray(truth, dtype=float)
-    base = np.median(truth)
-    return float(base + fraction * (np.max(truth) - base))
+    return float(contrast * np.median(truth))
 
 
 @dataclass(frozen=True)

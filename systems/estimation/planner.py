@@ -41,18 +41,35 @@ class ProbePlanner:
         """Probes placed by the strategy (after the initial design)."""
         return max(0, self.n_proposed - len(self.initial))
 
-    def next_target(self):
-        """The (x, y) of the next probe, m."""
+    def next_target(self, available=None):
+        """The (x, y) of the next probe, m.
+
+        Args:
+            available: Optional (n_candidates,) boolean mask of the
+                candidates the strategy may choose (e.g. where a replay still
+                has unused data). The initial design and a fixed plan (the
+                raster) ignore it.
+        """
         if self.n_proposed < len(self.initial):
             target = self.initial[self.n_proposed]
         elif self.gp.n_samples_ == 0:
             target = self.candidates[self.rng.integers(len(self.candidates))]
         else:
             mean, std = self.gp.predict_grid(return_std=True)
+            pool = np.arange(len(self.candidates))
+            if available is not None and not self.strategy.fixed_plan:
+                pool = np.flatnonzero(available)
+                if pool.size == 0:
+                    raise ValueError("no candidate is available")
             i = self.strategy.propose(
-                mean, std, self.candidates, self.gp.y_train_, self.n_placed, self.rng
+                mean[pool],
+                std[pool],
+                self.candidates[pool],
+                self.gp.y_train_,
+                self.n_placed,
+                self.rng,
             )
-            target = self.candidates[i]
+            target = self.candidates[pool[i]]
         self.n_proposed += 1
         return np.array(target, dtype=float)
 

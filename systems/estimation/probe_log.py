@@ -33,6 +33,11 @@ import numpy as np
 
 STATUSES = ("ok", "no_contact", "force_limit", "sensor_fault", "timeout", "rejected")
 
+# Statuses whose samples are valid measurements: a probe stopped by the force
+# limit recorded good samples up to the limit (over the stiffest tissue, which
+# a map must not lose).
+USABLE_STATUSES = ("ok", "force_limit")
+
 COLUMNS = (
     ["probe_id", "status", "sample", "time_s"]
     + [f"target_{a}_m" for a in "xyz"]

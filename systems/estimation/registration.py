@@ -23,6 +23,7 @@ from systems.estimation.pose import (
     rotation_z,
     transform_points,
 )
+from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
 
 _TEN_DEGREES = np.radians(10.0)
@@ -195,7 +196,7 @@ def collect_compatible_sets(records, radius=0.5e-3, max_angle=_TEN_DEGREES, min_
     rejected = []
     usable = []
     for r in records:
-        if r.status != "ok":
+        if r.status not in USABLE_STATUSES:
             rejected.append((r.probe_id, f"status {r.status}"))
             continue
         bad = _first_nonfinite(r)

@@ -23,6 +23,9 @@ class StiffnessFit:
         valid: False if the probe was rejected; then ``reason`` says why and
             the numbers are NaN.
         reason: Empty for a valid fit, otherwise why the probe was rejected.
+        slope_stderr_N_per_m: Standard error of the slope (NaN with fewer
+            than 3 samples): ``slope / slope_stderr`` is the t statistic of
+            "the force rises with depth".
     """
 
     slope_N_per_m: float
@@ -32,6 +35,14 @@ class StiffnessFit:
     n_samples: int
     valid: bool = True
     reason: str = ""
+    slope_stderr_N_per_m: float = float("nan")
+
+    @property
+    def slope_t(self):
+        """t statistic of the slope; +inf for a noiseless rising line."""
+        if self.slope_stderr_N_per_m == 0.0:
+            return float(np.sign(self.slope_N_per_m) * np.inf)
+        return self.slope_N_per_m / self.slope_stderr_N_per_m
 
     @classmethod
     def rejected(cls, reason, n_samples=0):
@@ -114,12 +125,15 @@ def fit_stiffness(depths, forces, min_samples=3):
     residual = f - (slope * d + intercept)
     sff = np.sum((f - f_mean) ** 2)
     r_squared = 1.0 - np.sum(residual**2) / sff if sff > 0 else 0.0
+    dof = d.size - 2
+    stderr = np.sqrt(np.sum(residual**2) / dof / sdd) if dof > 0 else np.nan
     return StiffnessFit(
         slope_N_per_m=float(slope),
         intercept_N=float(intercept),
         rms_residual_N=float(np.sqrt(np.mean(residual**2))),
         r_squared=float(r_squared),
         n_samples=int(d.size),
+        slope_stderr_N_per_m=float(stderr),
     )
 
 
