@@ -11,6 +11,9 @@ import numpy as np
 # SI inside; the command line speaks the paper's mm and degrees.
 MM = 1e-3
 
+# The strategies' names, without importing the estimation core at start-up.
+STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
+
 
 def _register_result_json(result, mesh_path, probes_path):
     from systems.estimation.pose import pose_parameters_mm_deg
@@ -172,6 +175,178 @@ def cmd_demo(args):
     return 0
 
 
+def cmd_convert(args):
+    """A ProbingData MAT file to a probe log, with the account of every slot."""
+    from systems.estimation.probe_log import write_probe_log
+    from systems.estimation.probing_data import load_probing_data
+
+    dataset = load_probing_data(args.input)
+    print(dataset.report(every_probe=not args.quiet))
+    write_probe_log(args.output, dataset.records)
+    print(f"wrote {len(dataset.records)} probes ({len(dataset.usable)} usable) to {args.output}")
+    return 0
+
+
+def cmd_replay(args):
+    """BO-guided probing replayed on recorded data (see systems.estimation.replay)."""
+    from systems.estimation.probing_data import load_dataset
+    from systems.estimation.replay import ground_truth, replay
+
+    t0 = time.perf_counter()
+    dataset = load_dataset(args.data)
+    truth = ground_truth(dataset, grid_n=args.grid_n)
+    t_load = time.perf_counter() - t0
+    os.makedirs(args.out, exist_ok=True)
+    log_path = os.path.join(args.out, "probes.csv")
+    if os.path.exists(log_path):
+        os.remove(log_path)
+    total = args.initial + args.probes
+    bar = _progress(total, f"replay {args.strategy}")
+
+    def progress(step):
+        bar.update(1)
+        bar.set_postfix_str(f"RMSE {step['rmse']:.0f} N/m IoU {step['iou']:.2f}", refresh=False)
+
+    try:
+        result = replay(
+            dataset,
+            strategy=args.strategy,
+            n_initial=args.initial,
+            n_probes=args.probes,
+            seed=args.seed,
+            grid_n=args.grid_n,
+            truth=truth,
+            log_path=log_path,
+            progress=progress,
+        )
+    finally:
+        bar.close()
+    summary = _replay_summary(args, dataset, result, t_load)
+    _write_json(os.path.join(args.out, "summary.json"), summary)
+    np.savetxt(
+        os.path.join(args.out, "ground_truth.csv"),
+        np.column_stack([truth.grid, truth.values]),
+        delimiter=",",
+        header="x_m,y_m,stiffness_N_per_m",
+        comments="",
+    )
+    figures = [] if args.no_figures else _replay_figures(args.out, result)
+    final = result.steps[-1]
+    print(
+        f"{dataset.name}: {args.strategy} seed {args.seed}, {args.initial} + {args.probes} "
+        f"probes of {len(dataset.usable)} usable: map RMSE {final['rmse']:.0f} N/m, "
+        f"stiff-region IoU {final['iou']:.2f}, F1 {final['f1']:.2f} (threshold "
+        f"{truth.threshold:.0f} N/m); snapping distance median "
+        f"{summary['snap_mm']['median']:.2f} mm, max {summary['snap_mm']['max']:.2f} mm; "
+        f"{result.wall_time_s:.2f} s"
+    )
+    print(
+        f"results in {args.out}: probes.csv, summary.json, ground_truth.csv"
+        + "".join(f", {os.path.basename(f)}" for f in figures)
+    )
+    return 0
+
+
+def _progress(total, desc):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total, desc=desc, unit="probe", file=sys.stderr, leave=False, mininterval=0.2
+    )
+
+
+def _replay_summary(args, dataset, result, t_load):
+    truth = result.truth
+    snaps = np.array([s["snap_m"] for s in result.steps]) / MM
+    plan = np.array([s["plan_s"] for s in result.steps])
+    checkpoints = {}
+    for n in (0, 20, 40, 60, 100, args.probes):
+        if n <= args.probes:
+            checkpoints[str(n)] = {
+                k: result.at(n, k) for k in ("rmse", "iou", "f1", "precision", "recall")
+            }
+    return {
+        "dataset": dataset.name,
+        "source": dataset.source,
+        "strategy": result.strategy,
+        "seed": args.seed,
+        "initial": args.initial,
+        "probes": args.probes,
+        "usable_probes": len(dataset.usable),
+        "replay_rule": "each proposal is answered by the nearest usable recorded probe "
+        "not yet used (x-y distance to its contact point); the strategy chooses among "
+        "the candidates whose nearest recorded probe is unused",
+        "roi_vertices_mm": (truth.roi.vertices / MM).round(3).tolist(),
+        "grid_points": len(truth.grid),
+        "ground_truth": {
+            "rule": "linear (Delaunay) interpolation of all usable probes' stiffness",
+            "probes": truth.n_probes,
+            "median_N_per_m": float(np.median(truth.values)),
+            "max_N_per_m": float(np.max(truth.values)),
+            "stiff_threshold_N_per_m": truth.threshold,
+            "stiff_fraction": float(np.mean(truth.stiff_mask())),
+        },
+        "metrics_after_strategy_probes": checkpoints,
+        "recall_auc": result.recall_auc(),
+        "snap_mm": {
+            "median": float(np.median(snaps)),
+            "max": float(snaps.max()),
+            "mean": float(snaps.mean()),
+        },
+        "timings_s": {
+            "load_and_ground_truth": t_load,
+            "replay": result.wall_time_s,
+            "plan_per_probe_mean": float(plan.mean()),
+            "plan_per_probe_max": float(plan.max()),
+        },
+        "steps": result.steps,
+    }
+
+
+def _replay_figures(out, result):
+    from analysis.plots import save_map
+
+    truth = result.truth
+    vmin, vmax = float(np.min(truth.values)), float(np.max(truth.values))
+    contacts = np.array([s["contact_xy_m"] for s in result.steps])
+    title = f"{result.dataset}: {result.strategy}, seed {result.seed}"
+    n = len(result.steps)
+    return [
+        save_map(
+            os.path.join(out, "ground_truth.png"),
+            truth.grid,
+            truth.values,
+            truth.roi,
+            f"{result.dataset}: ground truth ({truth.n_probes} probes)",
+            vmin,
+            vmax,
+            truth.threshold,
+        ),
+        save_map(
+            os.path.join(out, "estimate.png"),
+            truth.grid,
+            result.estimate,
+            truth.roi,
+            f"{title}: GP estimate after {n} probes",
+            vmin,
+            vmax,
+            truth.threshold,
+        ),
+        save_map(
+            os.path.join(out, "probing_order.png"),
+            truth.grid,
+            result.estimate,
+            truth.roi,
+            f"{title}: probing order",
+            vmin,
+            vmax,
+            truth.threshold,
+            points=contacts,
+            order=True,
+        ),
+    ]
+
+
 def _write_json(path, data):
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -214,9 +389,7 @@ def make_parser():
     )
     demo.add_argument("--out", default="results/demo", help="output folder")
     demo.add_argument("--probes", type=int, default=119, help="probe budget (default 119)")
-    demo.add_argument(
-        "--strategy", default="ei", choices=["ei", "ucb", "maxvar", "uniform", "grid"]
-    )
+    demo.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument(
         "--noise",
@@ -225,17 +398,63 @@ def make_parser():
         help="the paper's Example 2 noise (0.3 mm, 0.1 N) or none",
     )
     demo.set_defaults(func=cmd_demo)
+
+    conv = sub.add_parser(
+        "convert",
+        help="a recorded ProbingData MAT file to a probe log, with an account of every probe",
+    )
+    conv.add_argument("input", help="ProbingData .mat file (mm, N)")
+    conv.add_argument("output", help="probe log CSV to write (SI units)")
+    conv.add_argument("--quiet", action="store_true", help="print the totals only")
+    conv.set_defaults(func=cmd_convert)
+
+    rep = sub.add_parser(
+        "replay",
+        help="BO-guided probing replayed on recorded data (a .mat file or a probe log)",
+    )
+    rep.add_argument("data", help="ProbingData .mat file or probe-log CSV")
+    rep.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
+    rep.add_argument(
+        "--initial",
+        type=int,
+        default=19,
+        help="initial-design probes: the ROI's vertices, then interior points",
+    )
+    rep.add_argument(
+        "--probes",
+        type=int,
+        default=100,
+        help="probes chosen by the strategy after the initial design",
+    )
+    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument(
+        "--grid-n",
+        type=int,
+        default=100,
+        help="candidate and ground-truth grid points per side of the ROI's box",
+    )
+    rep.add_argument("--out", default="results/replay", help="output folder")
+    rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rep.set_defaults(func=cmd_replay)
     return parser
 
 
 def main(argv=None):
     from systems.estimation.probe_log import ProbeLogError
+    from systems.estimation.probing_data import ProbingDataError
     from systems.estimation.registration import RegistrationError
+    from systems.estimation.replay import ReplayError
 
     args = make_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ProbeLogError, RegistrationError, FileNotFoundError) as err:
+    except (
+        ProbeLogError,
+        ProbingDataError,
+        RegistrationError,
+        ReplayError,
+        FileNotFoundError,
+    ) as err:
         print(f"palpate {args.command}: error: {err}", file=sys.stderr)
         return 2
 
