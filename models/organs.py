@@ -41,3 +41,131 @@ def phantom_organ(subdivisions=5, lobe_scale=1.0):
     mesh = trimesh.Trimesh(vertices=vertices, faces=sphere.faces, process=True)
     mesh.fix_normals()
     return mesh
+
+
+def _graded_samples(lo, hi, speed, spacing, dense=4001):
+    """Parameter values from lo to hi whose arc-length steps follow ``spacing``."""
+    t = np.linspace(lo, hi, dense)
+    rate = speed(t) / spacing(t)
+    u = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    n = max(3, int(np.ceil(u[-1])))
+    return np.interp(np.linspace(0.0, u[-1], n + 1), u, t)
+
+
+def _ramp(value, fine_below, coarse_above, fine, coarse):
+    s = np.clip((value - fine_below) / (coarse_above - fine_below), 0.0, 1.0)
+    return fine + s * (coarse - fine)
+
+
+def graded_organ(semi_axes, lift=None, fine=1.5e-3, coarse=6e-3, fine_half_width=0.035):
+    """A closed organ surface: an ellipsoid, its top lifted, meshed finely on top only.
+
+    A latitude-longitude grid around the organ's long (x) axis: its two
+    poles are at the organ's ends, far from the top, and its spacing is
+    ``fine`` over the top (|x| and |y| within ``fine_half_width``, z > 0)
+    and grows to ``coarse`` towards the ends and the underside, so that the
+    tetrahedral mesh stays small (a tissue's build time follows its
+    tetrahedra) while the probed top is smooth.
+
+    Args:
+        semi_axes: (a, b, c) of the ellipsoid along x, y, z, m.
+        lift: Optional f(x, y) -> extra height of the top surface, m (it
+            fades out below the equator).
+        fine, coarse: Edge lengths on the top and elsewhere, m.
+        fine_half_width: Half-size of the finely meshed top, m.
+
+    Returns:
+        trimesh.Trimesh, closed, outward normals, its highest point at z = 0.
+    """
+    a, b, c = semi_axes
+    theta = _graded_samples(
+        0.0,
+        np.pi,
+        lambda t: np.hypot(a * np.sin(t), c * np.cos(t)),
+        lambda t: _ramp(np.abs(a * np.cos(t)), fine_half_width, 2 * fine_half_width, fine, coarse),
+    )[1:-1]
+    # phi = pi/2 is the top (+z); fine while the height is in the upper part.
+    phi = _graded_samples(
+        -np.pi / 2,
+        3 * np.pi / 2,
+        lambda p: np.hypot(b * np.sin(p), c * np.cos(p)),
+        lambda p: _ramp(
+            np.abs(b * np.cos(p)) + 0.5 * fine_half_width * (np.sin(p) < 0),
+            fine_half_width,
+            2 * fine_half_width,
+            fine,
+            coarse,
+        ),
+    )[:-1]
+    T, P = np.meshgrid(theta, phi, indexing="ij")
+    x = a * np.cos(T)
+    y = b * np.sin(T) * np.cos(P)
+    z = c * np.sin(T) * np.sin(P)
+    if lift is not None:
+        up = np.clip(np.sin(T) * np.sin(P), 0.0, None) ** 2
+        z = z + up * lift(x, y)
+    nt, nphi = T.shape
+    vertices = np.vstack(
+        [np.column_stack([x.ravel(), y.ravel(), z.ravel()]), [[a, 0.0, 0.0], [-a, 0.0, 0.0]]]
+    )
+    idx = np.arange(nt * nphi).reshape(nt, nphi)
+    faces = []
+    for i in range(nt - 1):
+        for j in range(nphi):
+            v00, v01 = idx[i, j], idx[i, (j + 1) % nphi]
+            v10, v11 = idx[i + 1, j], idx[i + 1, (j + 1) % nphi]
+            faces += [[v00, v10, v11], [v00, v11, v01]]
+    front, back = nt * nphi, nt * nphi + 1
+    for j in range(nphi):
+        faces.append([front, idx[0, j], idx[0, (j + 1) % nphi]])
+        faces.append([back, idx[-1, (j + 1) % nphi], idx[-1, j]])
+    mesh = trimesh.Trimesh(vertices, np.array(faces), process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    mesh.apply_translation([0.0, 0.0, -mesh.vertices[:, 2].max()])
+    return mesh
+
+
+def silicone_phantom():
+    """The silicone-phantom-like organ of the simulated scenarios, in m.
+
+    A 110 x 70 x 40 mm ellipsoid (a kidney-sized silicone organ) with two
+    broad lobes on its top, 4 and 3 mm high and 14 and 13 mm wide. The
+    lobes make a 40 mm ROI on the top register well (the normal matrix's
+    condition number is about 30, against 150 for the plain ellipsoid) at a
+    price the probe reads: the paper's line-fit stiffness follows the local
+    curvature (a 9 mm ball presses less tissue where the surface bulges), so
+    the uniform tissue reads about +-8 % around its median over the ROI.
+    Meshed at 2 mm on the top, 8 mm elsewhere.
+    """
+
+    def lift(x, y):
+        return _bump(x, y, (-0.012, 0.008), 0.004, 0.014) + _bump(
+            x, y, (0.014, -0.010), 0.003, 0.013
+        )
+
+    return graded_organ(
+        (0.055, 0.035, 0.020), lift=lift, fine=2e-3, coarse=8e-3, fine_half_width=0.03
+    )
+
+
+def liver_lobe():
+    """A liver-like lobe, in m: 160 x 110 x 55 mm, thicker at its back (+y).
+
+    An ellipsoid whose top rises 6 mm towards +y (the thick posterior side
+    of a lobe thinning to its anterior edge) with a broad 4 mm swelling
+    off-centre, so that the top is curved in two directions and a polygonal
+    ROI over it registers. Meshed at 2 mm on the top, 10 mm elsewhere.
+    """
+
+    def lift(x, y):
+        back = 0.006 * (0.5 + 0.5 * np.tanh(y / 0.03))
+        return back + _bump(x, y, (-0.015, -0.01), 0.004, 0.016)
+
+    return graded_organ(
+        (0.080, 0.055, 0.0275), lift=lift, fine=2e-3, coarse=10e-3, fine_half_width=0.035
+    )
+
+
+# The organs the scenarios can name (organ.generator).
+GENERATED = {"silicone_phantom": silicone_phantom, "liver_lobe": liver_lobe}

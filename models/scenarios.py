@@ -1,0 +1,312 @@
+"""Named palpation scenarios: the organ, its stiff features and pose, the probe and sensor.
+
+A scenario is a dataclass loaded with ``yaml_load_typed`` from a YAML file of
+named scenarios (``models/scenarios.yaml`` holds the paper's four). SI units
+throughout, each field's unit in its name; poses are Drake ``Transform``
+schemas (``rotation: !Rpy { deg: [...] }`` is Rz(yaw) Ry(pitch) Rx(roll), the
+paper's theta_z, theta_y, theta_x convention).
+
+Frames: W the world, which is the robot (tool) frame R of the paper; C the
+organ's CAD frame. ``X_CR`` is the true registration (the pose of R in C,
+what the CMU estimates); the organ is placed in the world at X_WC = X_CR^-1.
+"""
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from pydrake.common.schema import Transform
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+
+from models import organs
+
+SCENARIOS_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios.yaml")
+FEATURE_KINDS = ("blob", "tube", "prism")
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario; names the scenario, the field and what to change."""
+
+
+@dataclass
+class StiffFeature:
+    # blob (an ellipsoid: a tumour), tube (an artery along a polyline) or
+    # prism (a polygon extruded into the organ: the paper's triangle).
+    kind: str = "blob"
+    # Hydroelastic modulus of the feature's own pressure field, Pa.
+    modulus_Pa: float = 1e6
+    # From the organ's surface down to the feature's top, along the normal, m.
+    burial_depth_m: float = 1e-3
+    # blob: (x, y) in the organ frame C of the surface point above its centre, m.
+    center_xy_m: list[float] = field(default_factory=list)
+    # blob: semi-axes (a, b, c), c along the surface normal, m.
+    semi_axes_m: list[float] = field(default_factory=list)
+    # tube: its centre line's (x, y) points in the organ frame C, m.
+    path_xy_m: list[list[float]] = field(default_factory=list)
+    # tube: its radius, m.
+    radius_m: float = 0.0
+    # prism: the polygon's (x, y) vertices in the organ frame C, m.
+    polygon_xy_m: list[list[float]] = field(default_factory=list)
+    # prism: how deep it extends below its top, m.
+    thickness_m: float = 0.0
+
+
+@dataclass
+class OrganConfig:
+    # A generated organ (see models.organs.GENERATED), or "" to read mesh_file.
+    generator: str = "silicone_phantom"
+    # A closed surface mesh (OBJ, STL or PLY) to use instead of a generator;
+    # a relative path is relative to the scenario file.
+    mesh_file: str = ""
+    # Multiplies the mesh file's coordinates into m (1e-3 for a file in mm).
+    mesh_scale: float = 1.0
+    # Applied to the scaled mesh file to express it in the organ frame C,
+    # whose +z is up out of the probed top (e.g. to turn a +y-up file).
+    mesh_transform: Transform = field(default_factory=Transform)
+    # Hydroelastic modulus E of the base tissue, Pa. The stiffness a probe
+    # reads is about pi (E / H) R d: H is the organ's largest inner distance.
+    base_modulus_Pa: float = 1.5e5
+    # Hunt-Crossley dissipation of the tissue and the probe, s/m.
+    dissipation_s_per_m: float = 1.0
+    # Largest tetrahedron of the tissue mesh, m^3.
+    max_tet_volume_m3: float = 1e-6
+    # Stiff features under the surface.
+    features: list[StiffFeature] = field(default_factory=list)
+
+
+@dataclass
+class ProbeConfig:
+    # Radius of the rigid probe ball, m (the paper: 9 mm silicone, 6.3 mm liver).
+    radius_m: float = 9e-3
+    # Tessellation of the ball's rigid hydroelastic surface, m.
+    resolution_hint_m: float = 1e-3
+    # Gains of the robot's built-in joint PD, N/m and N s/m.
+    kp_N_per_m: float = 2e6
+    kd_N_s_per_m: float = 2e4
+
+
+@dataclass
+class SensorConfig:
+    # Standard deviation of the measured ball position's noise, m.
+    position_noise_m: float = 0.0
+    # Standard deviation of the measured force's noise, N (per axis).
+    force_noise_N: float = 0.0
+    # Constant offsets added to the measured position (m) and force (N).
+    position_bias_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    force_bias_N: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Range of the force sensor, N per axis (beyond it the reading clips).
+    force_saturation_N: float = 20.0
+    # Sampling period of the sensors, s.
+    period_s: float = 1e-3
+    # Seed of the sensor noise.
+    seed: int = 0
+
+
+@dataclass
+class Scenario:
+    # What the scenario reproduces, in a sentence.
+    description: str = ""
+    # The plant: time step, contact model and approximation.
+    plant_config: MultibodyPlantConfig = field(
+        default_factory=lambda: MultibodyPlantConfig(
+            time_step=1e-3,
+            contact_model="hydroelastic_with_fallback",
+            discrete_contact_approximation="lagged",
+        )
+    )
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
+    organ: OrganConfig = field(default_factory=OrganConfig)
+    # The true registration: the robot frame R in the organ's CAD frame C.
+    X_CR: Transform = field(default_factory=Transform)
+    # The region of interest: a polygon in the robot frame's x-y plane, m.
+    roi_xy_m: list[list[float]] = field(default_factory=list)
+    # Spacing of the ground-truth grid over the ROI, m.
+    ground_truth_spacing_m: float = 2e-3
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    # The paper's probing budget: initial design, then strategy probes.
+    n_initial: int = 19
+    n_probes: int = 100
+
+
+def scenario_names(filename=SCENARIOS_FILE):
+    """The names of the scenarios in a file, in order."""
+    return list(yaml_load(filename=filename).keys())
+
+
+def LoadScenario(name=None, filename=SCENARIOS_FILE, data=None):
+    """Load one scenario by name from a file of named scenarios, or from ``data``.
+
+    Args:
+        name: A scenario's name in ``filename`` (ignored with ``data``).
+        filename: The YAML file of named scenarios.
+        data: YAML text of one scenario (its fields; "{}" for the defaults).
+
+    Returns:
+        Scenario, validated.
+
+    Raises:
+        ScenarioError: for an unknown name (listing the valid ones), an
+            unknown key, or an invalid value (naming the field).
+    """
+    label = "data" if data is not None else name
+    try:
+        if data is not None:
+            scenario = yaml_load_typed(schema=Scenario, data=data)
+        else:
+            names = scenario_names(filename)
+            if name not in names:
+                raise ScenarioError(
+                    f"unknown scenario {name!r}; the scenarios in {filename} are: "
+                    + ", ".join(names)
+                )
+            scenario = yaml_load_typed(schema=Scenario, filename=filename, child_name=name)
+    except RuntimeError as err:
+        raise ScenarioError(f"scenario {label}: {err}") from None
+    base = os.path.dirname(os.path.abspath(filename)) if data is None else os.getcwd()
+    validate(scenario, label, base)
+    return scenario
+
+
+def _require(ok, label, fieldname, message):
+    if not ok:
+        raise ScenarioError(f"scenario {label}: {fieldname}: {message}")
+
+
+def validate(scenario, label="scenario", base_dir="."):
+    """Check a scenario's values (not its geometry; see ``organ_mesh``)."""
+    o = scenario.organ
+    _require(
+        o.base_modulus_Pa > 0,
+        label,
+        "organ.base_modulus_Pa",
+        f"{o.base_modulus_Pa} must be positive (Pa)",
+    )
+    _require(
+        o.dissipation_s_per_m >= 0, label, "organ.dissipation_s_per_m", "must not be negative"
+    )
+    _require(o.max_tet_volume_m3 > 0, label, "organ.max_tet_volume_m3", "must be positive")
+    _require(
+        bool(o.generator) != bool(o.mesh_file),
+        label,
+        "organ.generator",
+        "give either a generator or a mesh_file, not both or neither",
+    )
+    if o.generator:
+        _require(
+            o.generator in organs.GENERATED,
+            label,
+            "organ.generator",
+            f"{o.generator!r} is not one of {sorted(organs.GENERATED)}",
+        )
+    else:
+        path = o.mesh_file if os.path.isabs(o.mesh_file) else os.path.join(base_dir, o.mesh_file)
+        _require(os.path.exists(path), label, "organ.mesh_file", f"{path} does not exist")
+        _require(o.mesh_scale > 0, label, "organ.mesh_scale", "must be positive")
+    for i, f in enumerate(o.features):
+        name = f"organ.features[{i}]"
+        _require(
+            f.kind in FEATURE_KINDS,
+            label,
+            f"{name}.kind",
+            f"{f.kind!r} is not one of {FEATURE_KINDS}",
+        )
+        _require(
+            f.modulus_Pa > 0, label, f"{name}.modulus_Pa", f"{f.modulus_Pa} must be positive (Pa)"
+        )
+        _require(f.burial_depth_m >= 0, label, f"{name}.burial_depth_m", "must not be negative")
+        if f.kind == "blob":
+            _require(len(f.center_xy_m) == 2, label, f"{name}.center_xy_m", "give (x, y)")
+            _require(
+                len(f.semi_axes_m) == 3 and min(f.semi_axes_m) > 0,
+                label,
+                f"{name}.semi_axes_m",
+                "give three positive semi-axes",
+            )
+        elif f.kind == "tube":
+            _require(
+                len(f.path_xy_m) >= 2,
+                label,
+                f"{name}.path_xy_m",
+                "give at least two (x, y) points",
+            )
+            _require(f.radius_m > 0, label, f"{name}.radius_m", "must be positive")
+        else:
+            _require(
+                len(f.polygon_xy_m) >= 3,
+                label,
+                f"{name}.polygon_xy_m",
+                "give at least three (x, y) vertices",
+            )
+            _require(f.thickness_m > 0, label, f"{name}.thickness_m", "must be positive")
+    p = scenario.probe
+    _require(p.radius_m > 0, label, "probe.radius_m", "must be positive")
+    _require(p.resolution_hint_m > 0, label, "probe.resolution_hint_m", "must be positive")
+    s = scenario.sensor
+    _require(
+        s.position_noise_m >= 0 and s.force_noise_N >= 0,
+        label,
+        "sensor",
+        "noise levels must not be negative",
+    )
+    _require(
+        len(s.position_bias_m) == 3 and len(s.force_bias_N) == 3,
+        label,
+        "sensor",
+        "biases are (x, y, z)",
+    )
+    _require(
+        s.force_saturation_N > 0 and s.period_s > 0,
+        label,
+        "sensor",
+        "force_saturation_N and period_s must be positive",
+    )
+    _require(
+        len(scenario.roi_xy_m) >= 3 and all(len(v) == 2 for v in scenario.roi_xy_m),
+        label,
+        "roi_xy_m",
+        "give at least three (x, y) vertices in the robot frame",
+    )
+    _require(
+        scenario.ground_truth_spacing_m > 0, label, "ground_truth_spacing_m", "must be positive"
+    )
+    _require(
+        scenario.n_initial >= 3 and scenario.n_probes >= 0,
+        label,
+        "n_initial",
+        "need at least 3 initial probes and a non-negative budget",
+    )
+    return scenario
+
+
+def X_CR(scenario):
+    """The true registration as a 4x4 matrix."""
+    return scenario.X_CR.GetDeterministicValue().GetAsMatrix4()
+
+
+def X_WC(scenario):
+    """The organ's pose in the world (robot) frame, 4x4."""
+    return np.linalg.inv(X_CR(scenario))
+
+
+def organ_mesh(scenario, base_dir=None):
+    """The organ surface in its frame C (trimesh, m), from its generator or file."""
+    o = scenario.organ
+    if o.generator:
+        return organs.GENERATED[o.generator]()
+    base_dir = base_dir or os.path.dirname(SCENARIOS_FILE)
+    path = o.mesh_file if os.path.isabs(o.mesh_file) else os.path.join(base_dir, o.mesh_file)
+    return load_organ_file(path, o.mesh_scale, o.mesh_transform)
+
+
+def load_organ_file(path, scale=1.0, transform=None):
+    """A user's organ mesh (OBJ/STL/PLY) in the organ frame C, m."""
+    try:
+        mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as err:  # trimesh raises many types on a bad file
+        raise ScenarioError(f"organ.mesh_file: {path} is not a readable mesh ({err})") from None
+    mesh.apply_scale(scale)
+    if transform is not None:
+        mesh.apply_transform(transform.GetDeterministicValue().GetAsMatrix4())
+    return mesh

@@ -1,0 +1,172 @@
+"""Tetrahedral meshes for compliant hydroelastic geometry, made from closed surfaces.
+
+Drake replaces a compliant ``.obj`` by its convex hull, so a non-convex organ
+needs a tetrahedral ``.vtk``. This module tetrahedralizes a closed triangle
+surface with TetGen (boundary-preserving: the mesh's boundary is the input
+surface, subdivided only on its own facets), orients every tetrahedron the
+way Drake's ``VolumeMesh`` expects, removes the tetrahedra whose four
+vertices all lie on the boundary (Drake gives them zero pressure: holes in
+the field) with ``RefineVolumeMeshIntoVtkFileContents``, and caches the
+result by content, so the same surface and settings are meshed once.
+
+Drake's pressure field on such a mesh is p = E * dist(v, boundary) / H at
+each vertex v, linear inside each tetrahedron, with H the largest such
+distance in the mesh: the pressure gradient at the surface, and so the
+tissue's stiffness, is E / H and depends on the whole shape.
+"""
+
+import hashlib
+import os
+
+import numpy as np
+import trimesh
+
+# Bump when the meshing changes, so cached files of an older version are not used.
+_VERSION = "tet-1"
+
+
+class TetMeshError(ValueError):
+    """A surface that cannot be tetrahedralized; says what is wrong with it."""
+
+
+def cache_dir():
+    """Where generated meshes are kept: ``$PALPATION_CACHE`` or ~/.cache/palpation."""
+    root = os.environ.get("PALPATION_CACHE") or os.path.join(
+        os.path.expanduser("~"), ".cache", "palpation"
+    )
+    path = os.path.join(root, "meshes")
+    os.makedirs(path, exist_ok=True)
+    return path
+
+
+def check_closed(mesh, name="mesh"):
+    """Raise TetMeshError unless ``mesh`` is a closed, consistently oriented surface."""
+    if len(mesh.faces) < 4:
+        raise TetMeshError(f"{name}: {len(mesh.faces)} faces; a closed surface needs 4 or more")
+    if not mesh.is_watertight:
+        raise TetMeshError(
+            f"{name} is not closed (watertight): it has open edges or holes; repair it "
+            "(e.g. trimesh.repair.fill_holes, or pymeshfix) before using it as tissue"
+        )
+    if not mesh.is_winding_consistent:
+        raise TetMeshError(f"{name}: its faces are not consistently oriented")
+    if mesh.volume <= 0:
+        raise TetMeshError(f"{name}: its normals point inward (negative volume); invert it")
+
+
+def tetrahedralize(mesh, max_volume, min_ratio=2.0):
+    """Boundary-preserving quality tetrahedralization with TetGen.
+
+    Args:
+        mesh: Closed trimesh.Trimesh, m.
+        max_volume: Largest tetrahedron volume, m^3.
+        min_ratio: TetGen's radius-edge quality bound (the ``q`` switch).
+
+    Returns:
+        (vertices (n, 3) m, tetrahedra (k, 4) int), oriented for Drake.
+    """
+    import tetgen
+
+    check_closed(mesh)
+    # TetGen's tolerances are relative, but work in mm anyway: its output is
+    # then free of the 1e-9-scale coordinates that trip exact predicates.
+    scale = 1e3
+    switches = f"pq{min_ratio}a{max_volume * scale**3:.6g}Q"
+    tg = tetgen.TetGen(
+        np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)
+    )
+    try:
+        vertices, tets = tg.tetrahedralize(switches=switches)[:2]
+    except RuntimeError as err:
+        raise TetMeshError(
+            f"TetGen failed on the surface ({err}): it may self-intersect; repair it"
+        ) from err
+    vertices = np.asarray(vertices, dtype=float) / scale
+    tets = np.asarray(tets, dtype=np.int64)
+    return vertices, orient_for_drake(vertices, tets)
+
+
+def orient_for_drake(vertices, tets):
+    """Reorder each tetrahedron (a, b, c, d) so that (b-a) x (c-a) . (d-a) > 0."""
+    a, b, c, d = (vertices[tets[:, i]] for i in range(4))
+    volume = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+    tets = tets.copy()
+    flip = volume < 0
+    tets[flip, 1], tets[flip, 2] = tets[flip, 2].copy(), tets[flip, 1].copy()
+    return tets
+
+
+def vtk_text(vertices, tets):
+    """A legacy ASCII VTK unstructured grid of tetrahedra (CELL_TYPES 10)."""
+    lines = [
+        "# vtk DataFile Version 3.0",
+        "palpation tetrahedral mesh",
+        "ASCII",
+        "DATASET UNSTRUCTURED_GRID",
+        f"POINTS {len(vertices)} double",
+    ]
+    lines += [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in vertices]
+    lines.append(f"CELLS {len(tets)} {5 * len(tets)}")
+    lines += [f"4 {a} {b} {c} {d}" for a, b, c, d in tets]
+    lines.append(f"CELL_TYPES {len(tets)}")
+    lines += ["10"] * len(tets)
+    return "\n".join(lines) + "\n"
+
+
+def compliant_mesh_files(mesh, max_volume, name="tissue", directory=None, min_ratio=2.0):
+    """The tetrahedral ``.vtk`` and the visual ``.obj`` of a surface, cached by content.
+
+    Args:
+        mesh: Closed trimesh.Trimesh in its own frame, m.
+        max_volume: Largest tetrahedron volume, m^3.
+        name: Prefix of the file names.
+        min_ratio: TetGen's radius-edge quality bound.
+        directory: Cache folder (default ``cache_dir()``).
+
+    Returns:
+        dict with ``vtk`` and ``obj`` paths, ``key`` (the content hash),
+        ``cached`` (whether they already existed), and ``tetrahedra``.
+    """
+    from pydrake.geometry import RefineVolumeMeshIntoVtkFileContents
+
+    check_closed(mesh, name)
+    directory = directory or cache_dir()
+    h = hashlib.sha1()
+    h.update(_VERSION.encode())
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(f"{max_volume:.9g} {min_ratio:.6g}".encode())
+    key = h.hexdigest()[:16]
+    vtk = os.path.join(directory, f"{name}-{key}.vtk")
+    obj = os.path.join(directory, f"{name}-{key}.obj")
+    cached = os.path.exists(vtk) and os.path.exists(obj)
+    if not cached:
+        vertices, tets = tetrahedralize(mesh, max_volume, min_ratio)
+        raw = vtk_text(vertices, tets)
+        refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
+        _atomic_write(vtk, refined)
+        _atomic_write(obj, trimesh.exchange.obj.export_obj(mesh, include_normals=True))
+    n_tets = _count_cells(vtk)
+    return {"vtk": vtk, "obj": obj, "key": key, "cached": cached, "tetrahedra": n_tets}
+
+
+def _memory_source(text):
+    from pydrake.common import MemoryFile
+    from pydrake.geometry import InMemoryMesh, MeshSource
+
+    return MeshSource(InMemoryMesh(mesh_file=MemoryFile(text, ".vtk", "tissue.vtk")))
+
+
+def _atomic_write(path, text):
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _count_cells(vtk_path):
+    with open(vtk_path) as f:
+        for line in f:
+            if line.startswith("CELLS"):
+                return int(line.split()[1])
+    return 0
