@@ -15,8 +15,11 @@ distance in the mesh: the pressure gradient at the surface, and so the
 tissue's stiffness, is E / H and depends on the whole shape.
 """
 
+import contextlib
 import hashlib
 import os
+import sys
+import warnings
 
 import numpy as np
 import trimesh
@@ -54,13 +57,38 @@ def check_closed(mesh, name="mesh"):
         raise TetMeshError(f"{name}: its normals point inward (negative volume); invert it")
 
 
-def tetrahedralize(mesh, max_volume, min_ratio=2.0):
+def repair_self_intersections(mesh):
+    """The outer hull of a self-intersecting closed surface (exact, CGAL via libigl).
+
+    Where faces cross, the surface is cut along the crossing and the parts
+    inside the organ are discarded; everywhere else it is unchanged.
+
+    Returns:
+        (trimesh.Trimesh, number of intersecting face pairs).
+    """
+    import igl.copyleft.cgal as cgal
+
+    V = np.asarray(mesh.vertices, dtype=float)
+    F = np.asarray(mesh.faces, dtype=np.int64)
+    pairs = len(cgal.remesh_self_intersections(V, F)[2])
+    HV, HF = cgal.outer_hull(V, F)[:2]
+    fixed = trimesh.Trimesh(HV, HF, process=True)
+    check_closed(fixed, "the repaired surface")
+    return fixed, pairs
+
+
+def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
     """Boundary-preserving quality tetrahedralization with TetGen.
 
     Args:
         mesh: Closed trimesh.Trimesh, m.
         max_volume: Largest tetrahedron volume, m^3.
         min_ratio: TetGen's radius-edge quality bound (the ``q`` switch).
+        repaired: Internal: the surface is already a repaired outer hull.
+
+    A self-intersecting surface (a common fault of meshes made elsewhere; the
+    shared liver has 7 crossing face pairs) is replaced by its outer hull,
+    with a warning.
 
     Returns:
         (vertices (n, 3) m, tetrahedra (k, 4) int), oriented for Drake.
@@ -76,14 +104,34 @@ def tetrahedralize(mesh, max_volume, min_ratio=2.0):
         np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)
     )
     try:
-        vertices, tets = tg.tetrahedralize(switches=switches)[:2]
+        with _quiet_stdout():  # TetGen prints progress on the C stdout
+            vertices, tets = tg.tetrahedralize(switches=switches)[:2]
     except RuntimeError as err:
-        raise TetMeshError(
-            f"TetGen failed on the surface ({err}): it may self-intersect; repair it"
-        ) from err
+        if "self-intersection" not in str(err) or repaired:
+            raise TetMeshError(f"TetGen failed on the surface: {err}") from err
+        fixed, pairs = repair_self_intersections(mesh)
+        warnings.warn(
+            f"the surface had {pairs} pairs of self-intersecting faces; meshed its outer "
+            "hull instead (the same surface, less the parts inside it)",
+            stacklevel=2,
+        )
+        return tetrahedralize(fixed, max_volume, min_ratio, repaired=True)
     vertices = np.asarray(vertices, dtype=float) / scale
     tets = np.asarray(tets, dtype=np.int64)
     return vertices, orient_for_drake(vertices, tets)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def orient_for_drake(vertices, tets):

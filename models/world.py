@@ -190,10 +190,11 @@ def populate_world(plant, scenario, organ_C=None):
 
     p = scenario.probe
     o = scenario.organ
+    mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    check_scenario_geometry(scenario, mesh)
     robot = AddCartesianProbe(
         plant, p.radius_m, p.resolution_hint_m, o.dissipation_s_per_m, p.kp_N_per_m, p.kd_N_s_per_m
     )
-    mesh = organ_mesh(scenario) if organ_C is None else organ_C
     tissue = AddTissue(
         plant,
         mesh,
@@ -204,3 +205,41 @@ def populate_world(plant, scenario, organ_C=None):
         o.max_tet_volume_m3,
     )
     return robot, tissue
+
+
+def check_scenario_geometry(scenario, mesh_C):
+    """Check that the organ is closed, the features inside it, the ROI over it.
+
+    Raises:
+        ScenarioError: naming the field at fault.
+    """
+    from models.features import FeatureError, top_surface
+    from models.scenarios import X_WC, ScenarioError
+    from models.tetmesh import TetMeshError
+    from systems.estimation.domain import RegionOfInterest
+
+    try:
+        check_closed(mesh_C, "organ")
+    except TetMeshError as err:
+        raise ScenarioError(f"organ: {err}") from None
+    for i, feature in enumerate(scenario.organ.features):
+        name = f"organ.features[{i}]"
+        try:
+            fmesh = feature_mesh(mesh_C, feature)
+        except FeatureError as err:
+            raise ScenarioError(f"{name}: {err}") from None
+        outside = ~mesh_C.contains(fmesh.vertices)
+        if outside.any():
+            raise ScenarioError(
+                f"{name} ({feature.kind}): {outside.sum()} of {len(outside)} of its surface "
+                "points are outside the organ; make it smaller or bury it less deep"
+            )
+    mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
+    roi = RegionOfInterest(scenario.roi_xy_m)
+    try:
+        top_surface(mesh_W, np.vstack([roi.vertices, roi.grid(n=15)]), "roi_xy_m")
+    except FeatureError as err:
+        raise ScenarioError(
+            f"{err} (the ROI is in the robot frame: every point of it must have the organ "
+            "below it)"
+        ) from None

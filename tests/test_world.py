@@ -1,0 +1,318 @@
+"""The simulated world: hydroelastic forces, tissue uniformity, features, sensing, scenarios."""
+
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+from pydrake.math import RigidTransform
+
+from analysis.data import data_dir
+from diagrams.ground_truth import surface_under
+from diagrams.static_probe import PAPER_DEPTHS, StaticProbe
+from models.scenarios import (
+    X_WC,
+    LoadScenario,
+    ScenarioError,
+    StiffFeature,
+    organ_mesh,
+    scenario_names,
+)
+from models.world import AddCartesianProbe, AddTissue, populate_world
+from systems.estimation.domain import RegionOfInterest
+from systems.estimation.stiffness import fit_stiffness
+
+SLAB_E = 1e5
+SLAB_H = 0.015  # an 80 x 80 x 30 mm box: its largest inner distance is half its height
+
+
+def slab_probe(radius=9e-3, hint=1e-3):
+    slab = trimesh.creation.box(extents=[0.08, 0.08, 0.03])
+    slab.apply_translation([0, 0, -0.015])  # top at z = 0
+
+    def build(plant):
+        robot = AddCartesianProbe(plant, radius, resolution_hint=hint)
+        return robot, AddTissue(plant, slab, RigidTransform(), SLAB_E, name="slab")
+
+    return StaticProbe(build, radius)
+
+
+def cap_force(g, R, d):
+    """Hydroelastic theory: a rigid sphere in a linear pressure field p = g * depth.
+
+    The force is g times the volume of the immersed cap, pi d^2 (R - d / 3);
+    its first term is the pi g R d^2 of a shallow indentation.
+    """
+    return np.pi * g * d**2 * (R - d / 3)
+
+
+@pytest.fixture(scope="module")
+def slab():
+    return slab_probe()
+
+
+def test_flat_patch_force_follows_hydroelastic_theory(slab):
+    g = SLAB_E / SLAB_H
+    R = 9e-3
+    forces = slab.indent([0.003, -0.002, 0.0], [0, 0, 1])
+    np.testing.assert_allclose(forces[:, :2], 0, atol=1e-9)  # frictionless, flat: normal only
+    theory = cap_force(g, R, PAPER_DEPTHS)
+    ratio = forces[:, 2] / theory
+    deep = PAPER_DEPTHS >= 1.2e-3
+    assert np.all(np.abs(ratio[deep] - 1) < 0.03), (
+        f"F / (pi g d^2 (R - d/3)) = {ratio.round(3)}: past 1.2 mm the probe's 1 mm "
+        "tessellation should cost under 3% (more at shallower depths, where the cap has few "
+        "facets)"
+    )
+    slope = fit_stiffness(PAPER_DEPTHS, forces[:, 2]).slope_N_per_m
+    slope_theory = fit_stiffness(PAPER_DEPTHS, theory).slope_N_per_m
+    assert slope == pytest.approx(slope_theory, rel=0.03)
+    # pi g R d^2 alone overstates the protocol's slope by about 12 % (d/3R at 3 mm).
+    shallow = fit_stiffness(PAPER_DEPTHS, np.pi * g * R * PAPER_DEPTHS**2).slope_N_per_m
+    assert slope < 0.92 * shallow
+
+
+def test_finer_probe_tessellation_converges():
+    fine = slab_probe(hint=0.5e-3)
+    forces = fine.indent([0.0, 0.0, 0.0], [0, 0, 1])[:, 2]
+    ratio = forces / cap_force(SLAB_E / SLAB_H, 9e-3, PAPER_DEPTHS)
+    assert np.all(np.abs(ratio - 1) < 0.03), f"0.5 mm hint: {ratio.round(3)}"
+
+
+def test_the_field_is_uniform_on_the_slab_and_drops_at_its_side_wall(slab):
+    g = SLAB_E / SLAB_H
+    centre = slab.pressure_gradient([0.0, 0.0, 0.0], [0, 0, 1])
+    assert centre == pytest.approx(g, rel=0.01)
+    # 3 mm from the side wall the field feels that boundary too (zero pressure
+    # on every boundary face): a probe there reads softer.
+    edge = slab.force([0.037, 0.0, 9e-3 - 2e-3])[2]
+    middle = slab.force([0.0, 0.0, 9e-3 - 2e-3])[2]
+    assert edge < 0.8 * middle
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return {name: LoadScenario(name) for name in scenario_names()}
+
+
+@pytest.fixture(scope="module")
+def probes(scenarios):
+    out = {}
+    for name, s in scenarios.items():
+        mesh = organ_mesh(s)
+        out[name] = (
+            StaticProbe(lambda plant, s=s, m=mesh: populate_world(plant, s, m), s.probe.radius_m),
+            mesh,
+        )
+    return out
+
+
+def test_the_paper_scenarios_are_there(scenarios):
+    assert list(scenarios) == [
+        "multimodal",
+        "multimodal_noisy",
+        "silicone_artery",
+        "liver_inclusion",
+    ]
+    noisy = scenarios["multimodal_noisy"].sensor
+    assert (noisy.position_noise_m, noisy.force_noise_N) == (3e-4, 0.1)
+    assert scenarios["liver_inclusion"].probe.radius_m == 6.3e-3
+    assert len(scenarios["liver_inclusion"].roi_xy_m) == 7
+
+
+def roi_surface(scenario, mesh, spacing=4e-3):
+    grid = RegionOfInterest(scenario.roi_xy_m).grid(spacing=spacing)
+    return surface_under(mesh.copy().apply_transform(X_WC(scenario)), grid)
+
+
+@pytest.mark.parametrize("name", ["silicone_artery", "liver_inclusion"])
+def test_base_tissue_is_uniform_over_the_roi(scenarios, name):
+    # The organ alone: away from features the material must be the same everywhere.
+    s = scenarios[name]
+    bare = replace(s, organ=replace(s.organ, features=[]))
+    mesh = organ_mesh(bare)
+    probe = StaticProbe(lambda plant: populate_world(plant, bare, mesh), s.probe.radius_m)
+    points, normals = roi_surface(bare, mesh)
+    g = np.array([probe.pressure_gradient(p, n) for p, n in zip(points, normals, strict=True)])
+    spread = np.abs(g / np.median(g) - 1).max()
+    assert spread < 0.05, (
+        f"{name}: the pressure gradient under the probe varies by {spread:.1%} over the "
+        "ROI; the tet mesh or a near boundary face distorts the field"
+    )
+    # The paper's line fit also follows the surface's curvature: report-level
+    # variation, bounded here so a change of organ shape is noticed.
+    k = np.array([probe.stiffness(p, n) for p, n in zip(points[::3], normals[::3], strict=True)])
+    assert np.abs(k / np.median(k) - 1).max() < 0.2
+
+
+def feature_anchor_W(scenario, feature, mesh):
+    """A surface point (world) right above the middle of a feature."""
+    if feature.kind == "blob":
+        xy = feature.center_xy_m
+    elif feature.kind == "tube":
+        path = np.asarray(feature.path_xy_m)
+        xy = 0.5 * (path[1] + path[2]) if len(path) > 2 else path.mean(axis=0)
+    else:
+        xy = np.mean(feature.polygon_xy_m, axis=0)
+    from models.features import top_surface
+
+    p_C, n_C = top_surface(mesh, [xy])
+    T = X_WC(scenario)
+    return T[:3, :3] @ p_C[0] + T[:3, 3], T[:3, :3] @ n_C[0]
+
+
+@pytest.mark.parametrize("name", ["multimodal", "silicone_artery", "liver_inclusion"])
+def test_each_feature_is_stiff_where_the_scenario_puts_it(scenarios, probes, name):
+    s = scenarios[name]
+    probe, mesh = probes[name]
+    points, normals = roi_surface(s, mesh, spacing=6e-3)
+    k = np.array([probe.stiffness(p, n) for p, n in zip(points, normals, strict=True)])
+    baseline = np.median(k)
+    for i, f in enumerate(s.organ.features):
+        p, n = feature_anchor_W(s, f, mesh)
+        contrast = probe.stiffness(p, n) / baseline
+        assert contrast >= 3.0, f"{name} feature {i} ({f.kind}): only {contrast:.1f}x"
+        assert contrast <= 15.0, f"{name} feature {i}: {contrast:.1f}x, beyond the real data"
+
+
+def test_force_direction_is_the_surface_normal(scenarios, probes):
+    s = scenarios["silicone_artery"]
+    probe, mesh = probes["silicone_artery"]
+    points, normals = roi_surface(s, mesh, spacing=8e-3)
+    for p, n in zip(points, normals, strict=True):
+        f = probe.indent(p, n, [1.5e-3])[0]
+        if probe.stiffness(p, n, [1e-3, 2e-3, 3e-3]) > 1500:  # over the artery: skip
+            continue
+        angle = np.degrees(np.arccos(np.clip(f @ n / np.linalg.norm(f), -1, 1)))
+        assert angle < 1.0, f"force {angle:.2f} deg off the normal at {p}"
+
+
+def test_the_external_liver_works_through_the_same_builder():
+    path = os.path.join(data_dir(), "organs", "liver-smooth.obj")
+    if not os.path.exists(path):
+        pytest.skip(f"{path} is absent: the shared data is not on this machine")
+    s = LoadScenario(
+        data=f"""
+organ:
+  generator: ""
+  mesh_file: {path}
+  mesh_scale: 0.0313
+  mesh_transform:
+    rotation: !Rpy {{ deg: [90, 0, 0] }}
+  base_modulus_Pa: 1.0e5
+probe: {{ radius_m: 0.0063 }}
+roi_xy_m: [[-0.01, -0.01], [0.01, -0.01], [0.01, 0.01], [-0.01, 0.01]]
+"""
+    )
+    mesh = organ_mesh(s)
+    assert 0.15 < mesh.extents.max() < 0.25  # a 200 mm liver
+    probe = StaticProbe(lambda plant: populate_world(plant, s, mesh), s.probe.radius_m)
+    points, normals = roi_surface(s, mesh, spacing=10e-3)
+    for p, n in zip(points, normals, strict=True):
+        f = probe.indent(p, n) @ n
+        assert np.all(np.diff(f) > 0), f"force not rising with depth at {p}: {f}"
+        slope = fit_stiffness(PAPER_DEPTHS, f).slope_N_per_m
+        assert 20 < slope < 2000
+
+
+def test_bad_scenarios_name_the_field(tmp_path):
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'.*multimodal"):
+        LoadScenario("nope")
+    with pytest.raises(ScenarioError, match="bogus"):
+        LoadScenario(data="bogus: 1\nroi_xy_m: [[0, 0], [1, 0], [0, 1]]")
+    with pytest.raises(ScenarioError, match="organ.base_modulus_Pa"):
+        LoadScenario(data="organ: { base_modulus_Pa: -5 }\nroi_xy_m: [[0, 0], [1, 0], [0, 1]]")
+    with pytest.raises(ScenarioError, match=r"features\[0\].modulus_Pa"):
+        LoadScenario(
+            data="""
+organ:
+  features:
+    - { kind: blob, modulus_Pa: -1, center_xy_m: [0, 0], semi_axes_m: [1, 1, 1] }
+roi_xy_m: [[0, 0], [1, 0], [0, 1]]"""
+        )
+    base = LoadScenario("silicone_artery")
+    mesh = organ_mesh(base)
+
+    def build(s, organ=mesh):
+        return StaticProbe(lambda plant: populate_world(plant, s, organ), s.probe.radius_m)
+
+    off_organ = StiffFeature(kind="blob", center_xy_m=[0.2, 0.0], semi_axes_m=[3e-3] * 3)
+    with pytest.raises(ScenarioError, match=r"features\[0\].*not above the organ"):
+        build(replace(base, organ=replace(base.organ, features=[off_organ])))
+    too_deep = StiffFeature(kind="blob", center_xy_m=[0, 0], semi_axes_m=[5e-3, 5e-3, 0.03])
+    with pytest.raises(ScenarioError, match=r"features\[0\].*outside the organ"):
+        build(replace(base, organ=replace(base.organ, features=[too_deep])))
+    with pytest.raises(ScenarioError, match="roi_xy_m.*not above the organ"):
+        build(replace(base, roi_xy_m=[[0.0, 0.0], [0.2, 0.0], [0.2, 0.1]]))
+    open_mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.03)
+    open_mesh.update_faces(np.arange(len(open_mesh.faces)) != 0)
+    path = tmp_path / "open.stl"
+    open_mesh.export(path)
+    s = LoadScenario(
+        data=f"organ: {{ generator: '', mesh_file: {path} }}\n"
+        "roi_xy_m: [[-0.01, -0.01], [0.01, -0.01], [0, 0.01]]"
+    )
+    with pytest.raises(ScenarioError, match="not closed"):
+        build(s, organ_mesh(s))
+
+
+def held_probe_sim(p_WB, sensor, duration=0.3):
+    """A discrete plant on the slab with the probe held at p_WB by the robot's PD."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import VectorLogSink
+
+    from systems.sensors import AddProbeSensors
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=1e-3, discrete_contact_approximation="lagged"), builder
+    )
+    slab = trimesh.creation.box(extents=[0.08, 0.08, 0.03])
+    slab.apply_translation([0, 0, -0.015])
+    robot = AddCartesianProbe(plant, 9e-3)
+    AddTissue(plant, slab, RigidTransform(), SLAB_E, name="slab")
+    plant.Finalize()
+    wrench, position, true_wrench = AddProbeSensors(builder, plant, robot, sensor)
+    logs = [builder.AddSystem(VectorLogSink(n)) for n in (6, 3, 6)]
+    for port, log in zip((wrench, position, true_wrench), logs, strict=True):
+        builder.Connect(port, log.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.get_desired_state_input_port(robot).FixValue(plant_context, np.r_[p_WB, 0, 0, 0])
+    weight = 9.81 * sum(
+        plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
+    )
+    plant.get_actuation_input_port(robot).FixValue(plant_context, [0.0, 0.0, weight])
+    plant.SetPositions(plant_context, robot, p_WB)
+    simulator.AdvanceTo(duration)
+    return [log.FindLog(context).data().T for log in logs]
+
+
+def test_sensor_reads_the_static_force_and_its_noise_is_seeded(slab):
+    from models.scenarios import SensorConfig
+
+    p_WB = np.array([0.0, 0.0, 9e-3 - 2e-3])
+    static = slab.force(p_WB)
+    wrench, position, _ = held_probe_sim(p_WB, SensorConfig())
+    settled = wrench[-100:]
+    np.testing.assert_allclose(settled[:, 3:].mean(axis=0), static, atol=2e-3 * np.abs(static[2]))
+    np.testing.assert_allclose(settled[:, :3], 0, atol=1e-6)  # a centred normal push
+    np.testing.assert_allclose(position[-1], p_WB, atol=1e-5)
+
+    noisy = SensorConfig(force_noise_N=0.1, position_noise_m=3e-4, seed=7)
+    a = held_probe_sim(p_WB, noisy)
+    b = held_probe_sim(p_WB, noisy)
+    np.testing.assert_array_equal(a[0], b[0])  # the same seed, the same readings
+    c = held_probe_sim(p_WB, replace(noisy, seed=8))
+    assert not np.array_equal(a[0], c[0])
+    force_error = a[0][100:, 3:] - a[2][100:, 3:]
+    assert np.std(force_error) == pytest.approx(0.1, rel=0.15)
+    assert np.std(a[1][100:] - p_WB) == pytest.approx(3e-4, rel=0.15)
+
+    clipped = held_probe_sim(p_WB, SensorConfig(force_saturation_N=0.5))[0]
+    assert clipped[-1, 5] == pytest.approx(0.5) and static[2] > 0.6
