@@ -82,7 +82,7 @@ def _tangent_frame(normal, x_hint=(1.0, 0.0, 0.0)):
     return np.column_stack([t1, np.cross(n, t1), n])
 
 
-def blob_mesh(organ, center_xy, semi_axes, burial_depth, subdivisions=3):
+def blob_mesh(organ, center_xy, semi_axes, burial_depth, subdivisions=2):
     """An ellipsoid under the surface above ``center_xy`` (organ frame, m)."""
     a, b, c = (float(v) for v in semi_axes)
     p, n = top_surface(organ, [center_xy], "blob center_xy_m")

@@ -154,8 +154,10 @@ def liver_lobe():
 
     An ellipsoid whose top rises 6 mm towards +y (the thick posterior side
     of a lobe thinning to its anterior edge) with a broad 4 mm swelling
-    off-centre, so that the top is curved in two directions and a polygonal
-    ROI over it registers. Meshed at 2 mm on the top, 10 mm elsewhere.
+    off-centre, so that the top is curved in two directions: over the liver
+    scenario's 7-vertex ROI the registration's normal matrix has a condition
+    number of about 80 (gentler than the silicone phantom's 30, as a liver
+    is). Meshed at 2 mm on the top, 10 mm elsewhere.
     """
 
     def lift(x, y):
