@@ -19,6 +19,7 @@ import contextlib
 import hashlib
 import os
 import sys
+import tempfile
 import warnings
 
 import numpy as np
@@ -104,8 +105,15 @@ def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
         np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)
     )
     try:
-        with _quiet_stdout():  # TetGen prints progress on the C stdout
-            vertices, tets = tg.tetrahedralize(switches=switches)[:2]
+        # TetGen prints progress on the C stdout and leaves files of skipped
+        # faces in the working directory when it fails.
+        with _quiet_stdout(), tempfile.TemporaryDirectory() as scratch:
+            cwd = os.getcwd()
+            os.chdir(scratch)
+            try:
+                vertices, tets = tg.tetrahedralize(switches=switches)[:2]
+            finally:
+                os.chdir(cwd)
     except RuntimeError as err:
         if "self-intersection" not in str(err) or repaired:
             raise TetMeshError(f"TetGen failed on the surface: {err}") from err
