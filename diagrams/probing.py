@@ -1,0 +1,196 @@
+"""A probing diagram: the world, the sensors, the controller and the sequencer.
+
+Used by the probe-cycle benchmark and the tests, with targets from a fixed
+list; the palpation station puts the estimator in the list's place.
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
+
+from models.scenarios import X_WC, organ_mesh
+from models.world import populate_world
+from systems.control import HybridForceController
+from systems.estimation.probe_log import ProbeLogWriter
+from systems.sensors import AddProbeSensors
+from systems.sequencer import ProbeSequencer, ProbingConfig
+
+
+class TargetList(LeafSystem):
+    """The targets of a fixed plan: target k while k probes are done.
+
+    Ports: probes_done (1) -> target (3).
+    """
+
+    def __init__(self, targets):
+        super().__init__()
+        self._targets = np.atleast_2d(np.asarray(targets, dtype=float))
+        if self._targets.shape[1] == 2:
+            self._targets = np.column_stack([self._targets, np.zeros(len(self._targets))])
+        self._done = self.DeclareVectorInputPort("probes_done", 1)
+        self.DeclareVectorOutputPort("target", BasicVector(3), self.CalcTarget)
+
+    def CalcTarget(self, context, output):
+        k = int(self._done.Eval(context)[0])
+        output.SetFromVector(self._targets[min(k, len(self._targets) - 1)])
+
+
+class ProbeRecordLogger(LeafSystem):
+    """Collects each finished ProbeRecord and appends it to a probe log as it comes.
+
+    A sink: its periodic publish event reads the sequencer's record output
+    and, when the count of finished probes has grown, keeps the record (in
+    ``records``) and writes it to ``log_path`` (flushed to disk per probe).
+    """
+
+    def __init__(self, period=1e-3, log_path=None):
+        super().__init__()
+        self._record = self.DeclareAbstractInputPort("probe_record", _abstract_none())
+        self._done = self.DeclareVectorInputPort("probes_done", 1)
+        self.records = []
+        self._writer = ProbeLogWriter(log_path) if log_path else None
+        self.DeclarePeriodicPublishEvent(period, 0.0, self.Collect)
+
+    def Collect(self, context):
+        done = int(self._done.Eval(context)[0])
+        if done > len(self.records):
+            record = self._record.Eval(context)
+            self.records.append(record)
+            if self._writer is not None:
+                self._writer.write(record)
+        return EventStatus.Succeeded()
+
+    def close(self):
+        if self._writer is not None:
+            self._writer.close()
+
+
+def _abstract_none():
+    from pydrake.common.value import Value
+
+    return Value(object())
+
+
+@dataclass
+class ProbingDiagram:
+    """The built diagram and the handles a caller needs."""
+
+    diagram: object
+    plant: object
+    robot: object
+    tissue: object
+    controller: HybridForceController
+    sequencer: ProbeSequencer
+    logger: ProbeRecordLogger
+    config: ProbingConfig
+    extra: dict = field(default_factory=dict)
+
+
+def safe_height(scenario, mesh_C):
+    """A z in the world well above the organ: its top, the ball's radius and 5 mm."""
+    T = X_WC(scenario)
+    top = (mesh_C.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].max()
+    return float(top + scenario.probe.radius_m + 5e-3)
+
+
+def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=None):
+    """The plant with the scenario's tissue, sensors, controller and sequencer.
+
+    Args:
+        scenario: A ``Scenario``.
+        targets: (k, 2) target (x, y) in the world, m.
+        config: ProbingConfig (default: the paper's procedure, with the
+            scenario's sensor range and noise and a safe height above it).
+        log_path: Probe log written as the probes finish.
+        organ_C: The organ mesh, if already made.
+
+    Returns:
+        ProbingDiagram.
+    """
+    mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    h = scenario.plant_config.time_step
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+    robot, tissue = populate_world(plant, scenario, mesh)
+    plant.Finalize()
+    if config is None:
+        config = ProbingConfig()
+    config = replace(
+        config,
+        safe_height_m=max(config.safe_height_m, safe_height(scenario, mesh)),
+        force_saturation_N=scenario.sensor.force_saturation_N,
+        force_noise_N=scenario.sensor.force_noise_N,
+    )
+    wrench, position, _ = AddProbeSensors(builder, plant, robot, scenario.sensor)
+    controller = builder.AddNamedSystem("controller", HybridForceController(period=h))
+    # The sequencer decides at 500 Hz at most: at the 4 mm/s touch speed that
+    # is 8 um per decision, and it halves its Python cost at h = 1 ms.
+    sequencer = builder.AddNamedSystem(
+        "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
+    )
+    plan = builder.AddNamedSystem("targets", TargetList(targets))
+    logger = builder.AddNamedSystem("logger", ProbeRecordLogger(h, log_path))
+    for name in ("mode", "position", "force_direction", "force"):
+        builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
+    builder.Connect(wrench, controller.GetInputPort("wrench"))
+    builder.Connect(wrench, sequencer.GetInputPort("wrench"))
+    builder.Connect(position, sequencer.GetInputPort("position"))
+    builder.Connect(
+        controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot)
+    )
+    builder.Connect(sequencer.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
+    builder.Connect(plan.GetOutputPort("target"), sequencer.GetInputPort("target"))
+    builder.Connect(sequencer.GetOutputPort("probe_record"), logger.GetInputPort("probe_record"))
+    builder.Connect(sequencer.GetOutputPort("probes_done"), logger.GetInputPort("probes_done"))
+    weight = 9.81 * sum(
+        plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
+    )
+    builder.ExportInput(plant.get_actuation_input_port(robot), "robot_feedforward")
+    diagram = builder.Build()
+    diagram.set_name("probing")
+    out = ProbingDiagram(diagram, plant, robot, tissue, controller, sequencer, logger, config)
+    out.extra["gravity_feedforward"] = np.array([0.0, 0.0, weight])
+    return out
+
+
+def run_probes(probing, n_probes, start=None, time_limit=None):
+    """Simulate until ``n_probes`` probes are done (a monitor ends it).
+
+    Args:
+        probing: A ProbingDiagram.
+        n_probes: Probes to finish.
+        start: Initial ball centre p_WB (default: above the first target).
+        time_limit: Simulated-time bound, s (default: the probes' limits).
+
+    Returns:
+        (records, simulator).
+    """
+    simulator = Simulator(probing.diagram)
+    context = simulator.get_mutable_context()
+    probing.diagram.GetInputPort("robot_feedforward").FixValue(
+        context, probing.extra["gravity_feedforward"]
+    )
+    plant_context = probing.plant.GetMyMutableContextFromRoot(context)
+    if start is None:
+        start = np.array([0.0, 0.0, probing.config.safe_height_m])
+    probing.plant.SetPositions(plant_context, probing.robot, start)
+    probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), start)
+    done_port = probing.sequencer.GetOutputPort("probes_done")
+    sequencer_context = probing.sequencer.GetMyContextFromRoot(context)
+
+    def monitor(root_context):
+        if (
+            done_port.Eval(sequencer_context)[0] >= n_probes
+            and len(probing.logger.records) >= n_probes
+        ):
+            return EventStatus.ReachedTermination(probing.diagram, "probe budget spent")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    limit = time_limit or n_probes * (probing.config.time_limit_s + 2.0)
+    simulator.AdvanceTo(limit)
+    probing.logger.close()
+    return list(probing.logger.records), simulator

@@ -1,0 +1,374 @@
+"""The probe sequencer: the paper's probing procedure as a discrete state machine.
+
+Ayvali et al., Sec. IV: "For a particular reference probing location, the
+following procedures were repeated automatically": (1) reach a 0.5 N contact
+under hybrid force/motion control; (2) estimate the surface normal from the
+direction of the contact force; (3) retreat and re-approach along the normal
+to find the zero-force contact; (4) probe along the normal in 10 steps of
+0.3 mm, recording position and force. The state machine lives in the
+system's abstract state and advances only in its periodic update; each phase
+below is named for the step it carries out.
+
+Faults never hang the simulation and never vanish: each ends the probe with
+a record whose status says what happened (``no_contact``, ``force_limit``,
+``sensor_fault``, ``timeout``), after a safe retreat, and the sequencer
+moves on to the next target.
+
+Frames: W the world (= the robot frame R). The ball centre is B; measured
+positions are p_WB, forces are the tissue's force on the probe in W axes.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from systems.control import HYBRID_MODE, POSITION_MODE
+from systems.estimation.probe_log import ProbeRecord
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class ProbingConfig:
+    """The probing procedure's parameters (the paper's values by default)."""
+
+    # Step 1: the contact force reached under hybrid control before the normal is read, N.
+    contact_force_N: float = 0.5
+    # ... within this band for settle_s before the hold starts, N.
+    contact_tolerance_N: float = 0.01
+    # Step 2: how long the contact force is averaged for the normal, s.
+    hold_s: float = 0.1
+    # Step 3: how far the probe retreats along n past where it first felt
+    # the tissue (so the re-approach starts in free space), m.
+    retreat_m: float = 1.0e-3
+    # ... and the speed of the guarded re-approach along -n, m/s.
+    touch_speed_m_per_s: float = 4e-3
+    # ... and the normal force that marks the touch (raised above the
+    # sensor's noise by the sequencer), N.
+    touch_force_N: float = 0.0005
+    # Step 4: the depth steps along -n from the touch, m, and their number.
+    step_m: float = 0.3e-3
+    n_steps: int = 10
+    # Dwell at each step before its sample is taken, s.
+    settle_s: float = 0.04
+    # Free-space moves: the height above the organ they run at, m (in W), and
+    # the speed of the guarded descent to the first contact, m/s.
+    safe_height_m: float = 0.03
+    descent_speed_m_per_s: float = 0.02
+    # The lowest z the descent may reach before the probe is no_contact, m.
+    floor_m: float = -0.05
+    # Faults: the largest force (N; the real silicone set hit its limit
+    # around 5 N over its stiffest feature), and the longest probe (s).
+    force_limit_N: float = 10.0
+    time_limit_s: float = 12.0
+    # The sensor's range and noise, to tell a fault and to set the touch.
+    force_saturation_N: float = 20.0
+    force_noise_N: float = 0.0
+
+
+class ProbeSequencer(LeafSystem):
+    """Runs one probe per target, emitting a ``ProbeRecord`` after each.
+
+    Args:
+        config: ProbingConfig.
+        probe_radius: The ball's radius, m.
+        period: Update period, s.
+
+    Ports (inputs):
+        target (3): the next target's (x, y, -) in W; read when a probe starts.
+        wrench (6): measured wrench on the tool (torque, force), N m and N.
+        position (3): measured ball centre p_WB, m.
+
+    Ports (outputs):
+        mode (1), position (3), force_direction (3), force (1): the
+            HybridForceController's set points.
+        probe_record (abstract): the last finished ProbeRecord (None before).
+        probes_done (1): how many probes have finished.
+        hold_force (3): the mean force of the last step-2 hold, N.
+    """
+
+    def __init__(self, config=None, probe_radius=9e-3, period=1e-3):
+        super().__init__()
+        self._c = config or ProbingConfig()
+        self._r = probe_radius
+        self._h = period
+        c = self._c
+        # A touch must stand out of the noise: 4 sigma of a 5-sample mean.
+        self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(5))
+        self._target = self.DeclareVectorInputPort("target", 3)
+        self._wrench = self.DeclareVectorInputPort("wrench", 6)
+        self._position = self.DeclareVectorInputPort("position", 3)
+        self._state = self.DeclareAbstractState(Value(self._initial_state()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Update)
+        ticket = {self.abstract_state_ticket(self._state)}
+        self.DeclareVectorOutputPort(
+            "mode", BasicVector(1), self._out("mode"), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "position", BasicVector(3), self._out("setpoint"), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "force_direction", BasicVector(3), self._out("direction"), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "force", BasicVector(1), self._out("force"), prerequisites_of_calc=ticket
+        )
+        self.DeclareAbstractOutputPort(
+            "probe_record",
+            lambda: Value(object()),
+            self.CalcRecord,
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "probes_done", BasicVector(1), self.CalcDone, prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "hold_force", BasicVector(3), self._out("hold_force"), prerequisites_of_calc=ticket
+        )
+
+    def _initial_state(self):
+        return {
+            "phase": "start",
+            "t_phase": 0.0,
+            "t_probe": 0.0,
+            "probe_id": 0,
+            "mode": np.array([POSITION_MODE]),
+            "setpoint": None,
+            "direction": _UP.copy(),
+            "force": np.array([0.0]),
+            "target": np.zeros(3),
+            "start": np.zeros(3),
+            "normal": _UP.copy(),
+            "touch": np.full(3, np.nan),
+            "f_sum": np.zeros(3),
+            "hold_force": np.zeros(3),
+            "first_touch": np.zeros(3),
+            "armed": False,
+            "n_sum": 0,
+            "f_window": [],
+            "step": 0,
+            "positions": [],
+            "forces": [],
+            "times": [],
+            "status": "ok",
+            "note": "",
+            "record": None,
+            "done": 0,
+        }
+
+    def _out(self, key):
+        def calc(context, output):
+            s = context.get_abstract_state(self._state).get_value()
+            value = s[key]
+            if value is None:  # before the first update: hold where the robot is
+                value = self._position.Eval(context)
+            output.SetFromVector(value)
+
+        return calc
+
+    def CalcRecord(self, context, output):
+        output.set_value(context.get_abstract_state(self._state).get_value()["record"])
+
+    def CalcDone(self, context, output):
+        output.SetFromVector([context.get_abstract_state(self._state).get_value()["done"]])
+
+    # -- the state machine ---------------------------------------------------
+
+    def Update(self, context, state):
+        s = state.get_mutable_abstract_state(self._state).get_mutable_value()
+        t = context.get_time()
+        c = self._c
+        p = np.asarray(self._position.Eval(context), dtype=float)
+        f = np.asarray(self._wrench.Eval(context), dtype=float)[3:]
+        if s["setpoint"] is None:
+            s["setpoint"] = p.copy()
+        phase = s["phase"]
+        if phase == "start":
+            self._begin_probe(s, context, t, p)
+            return
+        if phase not in ("retract", "start") and self._fault(s, t, p, f):
+            return
+        elapsed = t - s["t_phase"]
+        if phase == "move_above":
+            # Free space, to the safe height above the target.
+            if np.linalg.norm(p - s["setpoint"]) < 2e-4:
+                self._enter(s, "descend", t)
+                s["start"] = p.copy()
+        elif phase == "descend":
+            # Step 1, first half: a guarded descent until the tissue is felt.
+            z = s["start"][2] - c.descent_speed_m_per_s * elapsed
+            s["setpoint"] = np.array([s["target"][0], s["target"][1], z])
+            if np.dot(f, _UP) > self._touch:
+                self._enter(s, "press", t)
+                s["mode"][0] = HYBRID_MODE
+                s["direction"] = _UP.copy()
+                s["force"][0] = c.contact_force_N
+                s["setpoint"] = np.array([s["target"][0], s["target"][1], p[2]])
+                s["first_touch"] = p.copy()
+            elif p[2] < c.floor_m:
+                self._finish(
+                    s,
+                    t,
+                    "no_contact",
+                    f"no tissue down to the travel limit z = {c.floor_m * 1e3:.1f} mm",
+                )
+        elif phase == "press":
+            # Step 1: "a 0.5 N contact under hybrid force/motion control".
+            if abs(np.dot(f, s["direction"]) - c.contact_force_N) > c.contact_tolerance_N:
+                s["t_phase"] = t  # restart the settle timer
+            elif elapsed >= c.settle_s:
+                self._enter(s, "hold", t)
+                s["f_sum"] = np.zeros(3)
+                s["n_sum"] = 0
+        elif phase == "hold":
+            # Step 2: "the surface normal from the direction of the force".
+            s["f_sum"] = s["f_sum"] + f
+            s["n_sum"] += 1
+            if elapsed >= c.hold_s:
+                mean = s["f_sum"] / s["n_sum"]
+                s["normal"] = mean / np.linalg.norm(mean)
+                s["hold_force"] = mean
+                self._enter(s, "retreat", t)
+                s["mode"][0] = POSITION_MODE
+                depth = max(0.0, float(np.dot(s["first_touch"] - p, s["normal"])))
+                s["start"] = p + (depth + c.retreat_m) * s["normal"]
+                s["setpoint"] = s["start"].copy()
+        elif phase == "retreat":
+            # Step 3, first half: back off along the normal.
+            if np.linalg.norm(p - s["setpoint"]) < 5e-5:
+                self._enter(s, "reapproach", t)
+                s["start"] = p.copy()
+                s["f_window"] = []
+                s["armed"] = False
+        elif phase == "reapproach":
+            # Step 3: re-approach along the normal "to the zero-force contact".
+            n = s["normal"]
+            s["setpoint"] = s["start"] - c.touch_speed_m_per_s * elapsed * n
+            window = (s["f_window"] + [float(np.dot(f, n))])[-5:]
+            s["f_window"] = window
+            full = len(window) == 5
+            # Armed only once free of the tissue: a touch is a rise from zero force.
+            s["armed"] = s["armed"] or (full and np.mean(window) < 0.5 * self._touch)
+            if s["armed"] and full and np.mean(window) > self._touch:
+                s["touch"] = p.copy()
+                self._enter(s, "steps", t)
+                s["step"] = 1
+                s["setpoint"] = s["touch"] - c.step_m * n
+            elif np.dot(s["start"] - p, n) > c.retreat_m + 6e-3:
+                self._finish(
+                    s,
+                    t,
+                    "no_contact",
+                    "no touch re-approaching along the normal (the surface moved?)",
+                )
+        elif phase == "steps":
+            # Step 4: 10 steps of 0.3 mm along the normal, measured, not commanded.
+            if elapsed >= c.settle_s:
+                s["positions"].append(p - self._r * s["normal"])
+                s["forces"].append(f.copy())
+                s["times"].append(t)
+                if s["step"] == c.n_steps:
+                    self._finish(s, t, "ok", self._shortfall_note(s))
+                else:
+                    s["step"] += 1
+                    self._enter(s, "steps", t)
+                    s["setpoint"] = s["touch"] - s["step"] * c.step_m * s["normal"]
+        elif phase == "retract":
+            # Back to free space above the organ, then the next target.
+            if np.linalg.norm(p - s["setpoint"]) < 2e-4:
+                self._begin_probe(s, context, t, p)
+
+    def _begin_probe(self, s, context, t, p):
+        target = np.asarray(self._target.Eval(context), dtype=float)
+        s.update(
+            phase="move_above",
+            t_phase=t,
+            t_probe=t,
+            probe_id=s["done"],
+            target=target,
+            mode=np.array([POSITION_MODE]),
+            direction=_UP.copy(),
+            force=np.array([0.0]),
+            normal=_UP.copy(),
+            touch=np.full(3, np.nan),
+            positions=[],
+            forces=[],
+            times=[],
+            status="ok",
+            note="",
+        )
+        s["setpoint"] = np.array([target[0], target[1], self._c.safe_height_m])
+
+    def _enter(self, s, phase, t):
+        s["phase"] = phase
+        s["t_phase"] = t
+
+    def _fault(self, s, t, p, f):
+        c = self._c
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(p))):
+            self._finish(s, t, "sensor_fault", "the force or position reading is NaN")
+            return True
+        if np.any(np.abs(f) >= 0.999 * c.force_saturation_N):
+            self._finish(
+                s, t, "sensor_fault", f"the force sensor saturated at {c.force_saturation_N:g} N"
+            )
+            return True
+        if np.linalg.norm(f) > c.force_limit_N:
+            self._finish(
+                s,
+                t,
+                "force_limit",
+                f"|f| = {np.linalg.norm(f):.2f} N passed the {c.force_limit_N:g} N "
+                f"limit after {len(s['positions'])} samples",
+            )
+            return True
+        if t - s["t_probe"] > c.time_limit_s:
+            self._finish(
+                s,
+                t,
+                "timeout",
+                f"the probe took longer than {c.time_limit_s:g} s (in {s['phase']})",
+            )
+            return True
+        return False
+
+    def _shortfall_note(self, s):
+        c = self._c
+        depth = (s["touch"] - np.asarray(s["positions"])[-1] - self._r * s["normal"]) @ s["normal"]
+        commanded = c.n_steps * c.step_m
+        if commanded - depth > 0.02e-3 * c.n_steps:
+            return (
+                f"reached {depth * 1e3:.2f} mm of the commanded {commanded * 1e3:.2f} mm "
+                "(the servo deflects against stiff tissue)"
+            )
+        return ""
+
+    def _finish(self, s, t, status, note):
+        """End the probe: the record on the output, then a safe retreat."""
+        touched = np.all(np.isfinite(s["touch"]))
+        normal = s["normal"] if s["phase"] not in ("move_above", "descend") else np.full(3, np.nan)
+        contact = s["touch"] - self._r * s["normal"] if touched else np.full(3, np.nan)
+        positions, forces, times = s["positions"], s["forces"], s["times"]
+        if status in ("sensor_fault", "timeout", "no_contact"):
+            positions, forces, times = [], [], []
+        s["record"] = ProbeRecord(
+            probe_id=s["probe_id"],
+            status=status,
+            target=s["target"],
+            contact_point=contact,
+            normal=normal,
+            positions=np.reshape(positions, (-1, 3)),
+            forces=np.reshape(forces, (-1, 3)),
+            times=np.asarray(times),
+            probe_radius=self._r,
+            note=note,
+        )
+        s["done"] += 1
+        s["status"] = status
+        # A safe retreat: straight up (away from any tissue) in position mode.
+        s["mode"] = np.array([POSITION_MODE])
+        p = s["setpoint"]
+        s["setpoint"] = np.array([p[0], p[1], self._c.safe_height_m])
+        self._enter(s, "retract", t)

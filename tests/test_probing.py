@@ -1,0 +1,133 @@
+"""The paper's probing procedure under hybrid force/motion control, on the simulated world."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from diagrams.probing import MakeProbingDiagram, run_probes
+from diagrams.static_probe import StaticProbe
+from models.scenarios import X_WC, LoadScenario, organ_mesh
+from models.world import populate_world
+from systems.control import HybridForceController
+from systems.estimation.stiffness import fit_probe_stiffness
+from systems.sequencer import ProbingConfig
+
+
+def closest_surface(mesh_W, point):
+    """The true surface point nearest to a recorded contact, and its normal."""
+    from models.features import smooth_normals
+
+    p, _, face = trimesh.proximity.closest_point(mesh_W, [point])
+    return p[0], smooth_normals(mesh_W, p, face)[0]
+
+
+def probe_and_check(scenario, targets, mesh=None):
+    mesh = organ_mesh(scenario) if mesh is None else mesh
+    probing = MakeProbingDiagram(scenario, targets, organ_C=mesh)
+    records, simulator = run_probes(probing, len(targets))
+    return records, probing, mesh
+
+
+@pytest.fixture(scope="module")
+def artery():
+    s = LoadScenario("silicone_artery")
+    # One target on the bare tissue, one over the artery, one off the organ.
+    targets = [[-0.015, -0.022], [-0.004, -0.006], [0.10, 0.0]]
+    records, probing, mesh = probe_and_check(s, targets)
+    static = StaticProbe(lambda plant: populate_world(plant, s, mesh), s.probe.radius_m)
+    return s, records, probing, mesh, static
+
+
+def test_probe_on_tissue_follows_the_paper(artery):
+    s, records, probing, mesh, static = artery
+    r = records[0]
+    assert r.status == "ok", r.note
+    mesh_W = mesh.copy().apply_transform(X_WC(s))
+    p_true, n_true = closest_surface(mesh_W, r.contact_point)
+    angle = np.degrees(np.arccos(np.clip(r.normal @ n_true, -1, 1)))
+    assert angle < 1.0, f"the normal from f / |f| is {angle:.2f} deg off the mesh normal"
+    assert np.linalg.norm(r.contact_point - p_true) < 0.2e-3, "the touch is off the surface"
+    depths = (r.contact_point - r.positions) @ r.normal
+    np.testing.assert_allclose(np.diff(depths), 0.3e-3, atol=0.02e-3)
+    assert r.n_samples == 10
+    dynamic = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
+    reference = static.stiffness(p_true, n_true)
+    assert dynamic.slope_N_per_m == pytest.approx(reference, rel=0.10), (
+        "the dynamic probe's line fit should match static posed indentation at the same "
+        f"point: {dynamic.slope_N_per_m:.0f} against {reference:.0f} N/m"
+    )
+
+
+def test_over_the_artery_the_shortfall_is_recorded(artery):
+    _, records, _, _, _ = artery
+    r = records[1]
+    assert r.status in ("ok", "force_limit"), r.note
+    depths = (r.contact_point - r.positions) @ r.normal
+    steps = np.diff(depths)
+    if np.any(np.abs(steps - 0.3e-3) > 0.02e-3) or r.n_samples < 10:
+        assert r.note, "a shortfall against stiff tissue must be said in the record"
+
+
+def test_off_the_organ_is_no_contact(artery):
+    s, records, probing, _, _ = artery
+    r = records[2]
+    assert r.status == "no_contact" and "travel limit" in r.note
+    assert r.n_samples == 0 and np.all(np.isnan(r.contact_point))
+
+
+def test_the_probe_never_passes_through_the_tissue(artery):
+    s, records, _, mesh, _ = artery
+    mesh_W = mesh.copy().apply_transform(X_WC(s))
+    for r in records[:2]:
+        if r.n_samples == 0:
+            continue
+        # The deepest measured surface point is no deeper than the commanded 3 mm + 0.5 mm.
+        deepest = np.max((r.contact_point - r.positions) @ r.normal)
+        assert deepest <= 3.0e-3 + 0.5e-3
+        signed = trimesh.proximity.signed_distance(mesh_W, r.positions)  # + inside
+        assert signed.max() <= 3.5e-3
+
+
+def test_force_is_held_at_half_a_newton_on_a_tilted_patch():
+    # A flat slab tilted 15 degrees: the force controller presses along z and
+    # the force it holds, f . z, is 0.5 N; the normal is the slab's.
+    s = LoadScenario("silicone_artery")
+    slab = trimesh.creation.box(extents=[0.12, 0.12, 0.03])
+    slab.apply_translation([0, 0, -0.015])
+    tilt = trimesh.transformations.rotation_matrix(np.radians(15), [1, 0, 0])
+    slab.apply_transform(tilt)
+    scene = replace(
+        s,
+        organ=replace(s.organ, features=[]),
+        roi_xy_m=[[-0.02, -0.02], [0.02, -0.02], [0.02, 0.02], [-0.02, 0.02]],
+    )
+    from pydrake.common.schema import Transform
+
+    scene = replace(scene, X_CR=Transform())
+    targets = [[0.0, 0.0]]
+    probing = MakeProbingDiagram(scene, targets, organ_C=slab)
+    records, simulator = run_probes(probing, 1)
+    hold = probing.sequencer.GetOutputPort("hold_force").Eval(
+        probing.sequencer.GetMyContextFromRoot(simulator.get_context())
+    )
+    r = records[0]
+    assert r.status == "ok", r.note
+    n_true = tilt[:3, :3] @ [0, 0, 1]
+    angle = np.degrees(np.arccos(np.clip(r.normal @ n_true, -1, 1)))
+    assert angle < 1.0
+    assert hold[2] == pytest.approx(0.5, abs=0.01), f"held {hold} N"
+
+
+def test_a_saturated_sensor_is_a_sensor_fault():
+    s = LoadScenario("silicone_artery")
+    s = replace(s, sensor=replace(s.sensor, force_saturation_N=0.3))
+    records, _, _ = probe_and_check(s, [[-0.015, -0.022]])
+    assert records[0].status == "sensor_fault" and "saturated" in records[0].note
+
+
+def test_controller_gain_must_be_positive():
+    with pytest.raises(ValueError, match="positive"):
+        HybridForceController(force_gain=0)
+    assert ProbingConfig().n_steps == 10 and ProbingConfig().step_m == 0.3e-3
