@@ -121,12 +121,7 @@ def tube_mesh(organ, path_xy, radius, burial_depth, step=1.5e-3, sides=12):
     rings = centre[:, None] + radius * ring  # (m, sides, 3)
     m = len(centre)
     vertices = np.vstack([rings.reshape(-1, 3), centre[0], centre[-1]])
-    faces = []
-    for i in range(m - 1):
-        for j in range(sides):
-            a, b = i * sides + j, i * sides + (j + 1) % sides
-            c, d = a + sides, b + sides
-            faces += [[a, c, b], [b, c, d]]
+    faces = _ring_strips(m, sides)
     start, end = m * sides, m * sides + 1
     for j in range(sides):
         faces.append([start, j, (j + 1) % sides])
@@ -164,12 +159,7 @@ def prism_mesh(organ, polygon_xy, thickness, burial_depth, step=2e-3):
     n_rings = max(1, int(np.ceil(radius / step)))
     fractions = np.arange(n_rings, 0, -1) / n_rings  # 1 (the boundary) ... 1/n
     xy = np.vstack([centroid + f * (boundary - centroid) for f in fractions] + [centroid])
-    tri = []
-    for i in range(n_rings - 1):
-        for j in range(nb):
-            a, b = i * nb + j, i * nb + (j + 1) % nb
-            c, d = a + nb, b + nb
-            tri += [[a, b, d], [a, d, c]]
+    tri = _ring_strips(n_rings, nb)
     last, centre = (n_rings - 1) * nb, n_rings * nb
     tri += [[last + j, last + (j + 1) % nb, centre] for j in range(nb)]
     tri = np.array(tri)
@@ -188,6 +178,17 @@ def prism_mesh(organ, polygon_xy, thickness, burial_depth, step=2e-3):
     for a, b in edges[counts[inverse.reshape(-1)] == 1]:
         faces += [[b, a, a + k], [b, a + k, b + k]]
     return _outward(trimesh.Trimesh(np.vstack([top, bottom]), np.array(faces), process=True))
+
+
+def _ring_strips(n_rings, size):
+    """Triangles joining consecutive rings of ``size`` vertices (ring i: i*size ...)."""
+    faces = []
+    for i in range(n_rings - 1):
+        for j in range(size):
+            a, b = i * size + j, i * size + (j + 1) % size
+            c, d = a + size, b + size
+            faces += [[a, c, b], [b, c, d]]
+    return faces
 
 
 def _outward(mesh):

@@ -250,12 +250,6 @@ def dataset_from_slots(slots, name="probing-data", source="", min_slope_t=3.0):
         t = _scalar(props.get("CompletionTime"))
         if np.isfinite(t):
             times[slot] = t
-    steps = [
-        np.diff(np.sort(_depths(r)))
-        for r in records
-        if r.status in USABLE_STATUSES and r.n_samples > 1
-    ]
-    steps = np.concatenate(steps) if steps else np.array([np.nan])
     return ProbingDataset(
         name=name,
         source=source,
@@ -263,7 +257,7 @@ def dataset_from_slots(slots, name="probing-data", source="", min_slope_t=3.0):
         accounts=accounts,
         fits=fits,
         probe_radius_m=radius_mm * MM,
-        depth_step_m=float(np.median(steps)),
+        depth_step_m=_median_depth_step(records),
         completion_time_s=times,
         deformed_points_mixed=mixed,
     )
@@ -305,12 +299,6 @@ def dataset_from_log(path, min_slope_t=3.0):
         k = fit.slope_N_per_m if outcome != "dropped" else float("nan")
         accounts.append(ProbeAccount(r.probe_id, outcome, r.status, reasons, r.n_samples, k))
     radii = [r.probe_radius for r in records if np.isfinite(r.probe_radius)]
-    steps = [
-        np.diff(np.sort(_depths(r)))
-        for r in records
-        if r.status in USABLE_STATUSES and r.n_samples > 1
-    ]
-    steps = np.concatenate(steps) if steps else np.array([np.nan])
     return ProbingDataset(
         name=os.path.splitext(os.path.basename(os.fspath(path)))[0],
         source=os.fspath(path),
@@ -318,7 +306,7 @@ def dataset_from_log(path, min_slope_t=3.0):
         accounts=accounts,
         fits=fits,
         probe_radius_m=float(np.median(radii)) if radii else float("nan"),
-        depth_step_m=float(np.median(steps)),
+        depth_step_m=_median_depth_step(records),
         completion_time_s={},
         deformed_points_mixed=0,
     )
@@ -528,6 +516,15 @@ def _scalar(value):
 
 def _depths(record):
     return (record.contact_point - record.positions) @ record.normal
+
+
+def _median_depth_step(records):
+    steps = [
+        np.diff(np.sort(_depths(r)))
+        for r in records
+        if r.status in USABLE_STATUSES and r.n_samples > 1
+    ]
+    return float(np.median(np.concatenate(steps))) if steps else float("nan")
 
 
 def _deformed_points_mixed(props):
