@@ -4,7 +4,7 @@ Runs the controlled probing diagram (plant, sensors, hybrid force
 controller, probe sequencer) on a few targets per scenario and reports, per
 cycle: wall time, simulated time, realtime factor, and the line-fit
 stiffness against static posed indentation (the ground truth's method, with
-the scenario's 1 mm probe tessellation) at the same contact point. Then the
+the reference 1 mm probe tessellation) at the same contact point. Then the
 levers on one scenario: the time step, the probe's tessellation, and the
 cycle's dwell times and speeds, each with the accuracy it costs.
 
@@ -30,9 +30,8 @@ from systems.sequencer import ProbingConfig
 
 TARGET_WALL_S = 1.5
 
-FAST = ProbingConfig(
-    settle_s=0.02, hold_s=0.05, descent_speed_m_per_s=0.04, touch_speed_m_per_s=6e-3
-)
+# The first prototype's dwell times and speeds, for comparison.
+SLOW = ProbingConfig(settle_s=0.04, hold_s=0.1, descent_speed_m_per_s=0.02, retreat_m=1e-3)
 
 
 def targets_for(scenario, n, seed=0):
@@ -105,7 +104,7 @@ def main(argv=None):
 
     if not args.levers_only:
         print(
-            "Per scenario, the scenario's settings (h = 1 ms, 1 mm probe tessellation), "
+            "Per scenario, the scenario's settings (h = 2 ms, 2 mm probe tessellation), "
             "noise-free sensing:"
         )
         print(HEADER)
@@ -116,19 +115,19 @@ def main(argv=None):
             ref = reference(s, mesh)
             m = measure(s, targets_for(s, args.targets), ProbingConfig(), ref, mesh)
             print(row(name, m), flush=True)
-    print("\nLevers, on silicone_artery:")
+    print("\nLevers, on silicone_artery, against static indentation with a 1 mm probe:")
     print(HEADER)
     base = LoadScenario("silicone_artery")
     mesh = organ_mesh(base)
-    ref = reference(base, mesh)
+    ref = reference(with_levers(base, hint=1e-3), mesh)
     targets = targets_for(base, args.targets)
     levers = [
-        ("h 1 ms, hint 1 mm (scenario)", {}, ProbingConfig()),
-        ("h 2 ms, hint 1 mm", {"time_step": 2e-3}, ProbingConfig()),
-        ("h 1 ms, hint 2 mm", {"hint": 2e-3}, ProbingConfig()),
-        ("h 2 ms, hint 2 mm", {"time_step": 2e-3, "hint": 2e-3}, ProbingConfig()),
-        ("h 2 ms, hint 2 mm, fast dwell", {"time_step": 2e-3, "hint": 2e-3}, FAST),
-        ("h 2 ms, hint 1 mm, fast dwell", {"time_step": 2e-3}, FAST),
+        ("h 1 ms, hint 1 mm, slow dwell", {"time_step": 1e-3, "hint": 1e-3}, SLOW),
+        ("h 1 ms, hint 1 mm", {"time_step": 1e-3, "hint": 1e-3}, ProbingConfig()),
+        ("h 2 ms, hint 1 mm", {"hint": 1e-3}, ProbingConfig()),
+        ("h 1 ms, hint 2 mm", {"time_step": 1e-3}, ProbingConfig()),
+        ("h 2 ms, hint 2 mm (scenario)", {}, ProbingConfig()),
+        ("h 2 ms, hint 2 mm, slow dwell", {}, SLOW),
     ]
     results = []
     for label, kw, config in levers:

@@ -111,7 +111,7 @@ class Scenario:
     # The plant: time step, contact model and approximation.
     plant_config: MultibodyPlantConfig = field(
         default_factory=lambda: MultibodyPlantConfig(
-            time_step=1e-3,
+            time_step=2e-3,
             contact_model="hydroelastic_with_fallback",
             discrete_contact_approximation="lagged",
         )

@@ -11,10 +11,16 @@
 # 0.1 N noise is 7 % of the signal) and about 400 N/m on the liver-like lobe.
 # The features' moduli give the real data's contrasts, 3x to 10x over the
 # baseline (the silicone set's features read 8x and 25x, the liver's 2x-4x).
+#
+# Speed against accuracy (analysis/bench_probe_cycle.py): every scenario runs
+# the plant at h = 2 ms with a 2 mm probe tessellation. Against h = 1 ms and
+# 1 mm that is 2.4x faster per probe cycle; the probe then reads about 5 %
+# less force than the exact hydroelastic law at 3 mm (the ground truth uses
+# the same probe, so dynamic and static agree as well as at 1 mm: -2 % mean).
 
 multimodal:
   description: "Example 1: several stiff blobs under the silicone-like organ, no noise."
-  probe: { radius_m: 0.009 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -30,7 +36,7 @@ multimodal:
 
 multimodal_noisy:
   description: "Example 2: the blobs of Example 1 perturbed, with the paper's sensor noise (0.3 mm, 0.1 N)."
-  probe: { radius_m: 0.009 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -47,7 +53,7 @@ multimodal_noisy:
 
 silicone_artery:
   description: "Example 3: a mock artery (4 mm tube, 1 mm deep) across the silicone-like organ."
-  probe: { radius_m: 0.009 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -64,7 +70,7 @@ silicone_artery:
 
 liver_inclusion:
   description: "Example 4: a triangular inclusion sutured into a liver-like lobe, a 7-vertex ROI, a 6.3 mm probe."
-  probe: { radius_m: 0.0063 }
+  probe: { radius_m: 0.0063, resolution_hint_m: 0.002 }
   organ:
     generator: liver_lobe
     base_modulus_Pa: 2.0e5

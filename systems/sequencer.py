@@ -39,10 +39,10 @@ class ProbingConfig:
     # ... within this band for settle_s before the hold starts, N.
     contact_tolerance_N: float = 0.01
     # Step 2: how long the contact force is averaged for the normal, s.
-    hold_s: float = 0.1
+    hold_s: float = 0.05
     # Step 3: how far the probe retreats along n past where it first felt
     # the tissue (so the re-approach starts in free space), m.
-    retreat_m: float = 1.0e-3
+    retreat_m: float = 0.5e-3
     # ... and the speed of the guarded re-approach along -n, m/s.
     touch_speed_m_per_s: float = 4e-3
     # ... and the normal force that marks the touch (raised above the
@@ -52,11 +52,11 @@ class ProbingConfig:
     step_m: float = 0.3e-3
     n_steps: int = 10
     # Dwell at each step before its sample is taken, s.
-    settle_s: float = 0.04
+    settle_s: float = 0.02
     # Free-space moves: the height above the organ they run at, m (in W), and
     # the speed of the guarded descent to the first contact, m/s.
     safe_height_m: float = 0.03
-    descent_speed_m_per_s: float = 0.02
+    descent_speed_m_per_s: float = 0.04
     # The lowest z the descent may reach before the probe is no_contact, m.
     floor_m: float = -0.05
     # Faults: the largest force (N; the real silicone set hit its limit
@@ -66,6 +66,25 @@ class ProbingConfig:
     # The sensor's range and noise, to tell a fault and to set the touch.
     force_saturation_N: float = 20.0
     force_noise_N: float = 0.0
+
+
+class SequencerState(dict):
+    """The sequencer's abstract state, cheap to copy.
+
+    Drake copies the abstract state for every unrestricted update; a deep
+    copy of this dict of arrays cost a quarter of a probe's Python time. The
+    update never changes an array in place (it assigns new ones) and a
+    finished ProbeRecord is never changed, so a copy shares them and copies
+    only the lists that grow.
+    """
+
+    _GROWING = ("positions", "forces", "times", "f_window")
+
+    def __deepcopy__(self, memo):
+        new = SequencerState(self)
+        for key in self._GROWING:
+            new[key] = list(self[key])
+        return new
 
 
 class ProbeSequencer(LeafSystem):
@@ -95,8 +114,8 @@ class ProbeSequencer(LeafSystem):
         self._r = probe_radius
         self._h = period
         c = self._c
-        # A touch must stand out of the noise: 4 sigma of a 5-sample mean.
-        self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(5))
+        # A touch must stand out of the noise: 4 sigma of a 3-sample mean.
+        self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(3))
         self._target = self.DeclareVectorInputPort("target", 3)
         self._wrench = self.DeclareVectorInputPort("wrench", 6)
         self._position = self.DeclareVectorInputPort("position", 3)
@@ -129,34 +148,36 @@ class ProbeSequencer(LeafSystem):
         )
 
     def _initial_state(self):
-        return {
-            "phase": "start",
-            "t_phase": 0.0,
-            "t_probe": 0.0,
-            "probe_id": 0,
-            "mode": np.array([POSITION_MODE]),
-            "setpoint": None,
-            "direction": _UP.copy(),
-            "force": np.array([0.0]),
-            "target": np.zeros(3),
-            "start": np.zeros(3),
-            "normal": _UP.copy(),
-            "touch": np.full(3, np.nan),
-            "f_sum": np.zeros(3),
-            "hold_force": np.zeros(3),
-            "first_touch": np.zeros(3),
-            "armed": False,
-            "n_sum": 0,
-            "f_window": [],
-            "step": 0,
-            "positions": [],
-            "forces": [],
-            "times": [],
-            "status": "ok",
-            "note": "",
-            "record": None,
-            "done": 0,
-        }
+        return SequencerState(
+            {
+                "phase": "start",
+                "t_phase": 0.0,
+                "t_probe": 0.0,
+                "probe_id": 0,
+                "mode": np.array([POSITION_MODE]),
+                "setpoint": None,
+                "direction": _UP.copy(),
+                "force": np.array([0.0]),
+                "target": np.zeros(3),
+                "start": np.zeros(3),
+                "normal": _UP.copy(),
+                "touch": np.full(3, np.nan),
+                "f_sum": np.zeros(3),
+                "hold_force": np.zeros(3),
+                "first_touch": np.zeros(3),
+                "armed": False,
+                "n_sum": 0,
+                "f_window": [],
+                "step": 0,
+                "positions": [],
+                "forces": [],
+                "times": [],
+                "status": "ok",
+                "note": "",
+                "record": None,
+                "done": 0,
+            }
+        )
 
     def _out(self, key):
         def calc(context, output):
@@ -202,9 +223,9 @@ class ProbeSequencer(LeafSystem):
             s["setpoint"] = np.array([s["target"][0], s["target"][1], z])
             if np.dot(f, _UP) > self._touch:
                 self._enter(s, "press", t)
-                s["mode"][0] = HYBRID_MODE
+                s["mode"] = np.array([HYBRID_MODE])
                 s["direction"] = _UP.copy()
-                s["force"][0] = c.contact_force_N
+                s["force"] = np.array([c.contact_force_N])
                 s["setpoint"] = np.array([s["target"][0], s["target"][1], p[2]])
                 s["first_touch"] = p.copy()
             elif p[2] < c.floor_m:
@@ -231,7 +252,7 @@ class ProbeSequencer(LeafSystem):
                 s["normal"] = mean / np.linalg.norm(mean)
                 s["hold_force"] = mean
                 self._enter(s, "retreat", t)
-                s["mode"][0] = POSITION_MODE
+                s["mode"] = np.array([POSITION_MODE])
                 depth = max(0.0, float(np.dot(s["first_touch"] - p, s["normal"])))
                 s["start"] = p + (depth + c.retreat_m) * s["normal"]
                 s["setpoint"] = s["start"].copy()
@@ -246,9 +267,9 @@ class ProbeSequencer(LeafSystem):
             # Step 3: re-approach along the normal "to the zero-force contact".
             n = s["normal"]
             s["setpoint"] = s["start"] - c.touch_speed_m_per_s * elapsed * n
-            window = (s["f_window"] + [float(np.dot(f, n))])[-5:]
+            window = (s["f_window"] + [float(np.dot(f, n))])[-3:]
             s["f_window"] = window
-            full = len(window) == 5
+            full = len(window) == 3
             # Armed only once free of the tissue: a touch is a rise from zero force.
             s["armed"] = s["armed"] or (full and np.mean(window) < 0.5 * self._touch)
             if s["armed"] and full and np.mean(window) > self._touch:

@@ -131,3 +131,27 @@ def test_controller_gain_must_be_positive():
     with pytest.raises(ValueError, match="positive"):
         HybridForceController(force_gain=0)
     assert ProbingConfig().n_steps == 10 and ProbingConfig().step_m == 0.3e-3
+
+
+@pytest.mark.parametrize(
+    "name, target", [("liver_inclusion", [-0.018, -0.014]), ("multimodal", [-0.005, -0.025])]
+)
+def test_one_probe_on_each_organ(name, target):
+    s = LoadScenario(name)
+    mesh = organ_mesh(s)
+    probing = MakeProbingDiagram(s, [target], organ_C=mesh)
+    records, simulator = run_probes(probing, 1)
+    r = records[0]
+    assert r.status == "ok", r.note
+    hold = probing.sequencer.GetOutputPort("hold_force").Eval(
+        probing.sequencer.GetMyContextFromRoot(simulator.get_context())
+    )
+    assert hold[2] == pytest.approx(0.5, abs=0.01), "the held contact force along z"
+    mesh_W = mesh.copy().apply_transform(X_WC(s))
+    p_true, n_true = closest_surface(mesh_W, r.contact_point)
+    assert np.degrees(np.arccos(np.clip(r.normal @ n_true, -1, 1))) < 1.0
+    depths = (r.contact_point - r.positions) @ r.normal
+    np.testing.assert_allclose(np.diff(depths), 0.3e-3, atol=0.02e-3)
+    static = StaticProbe(lambda plant: populate_world(plant, s, mesh), s.probe.radius_m)
+    dynamic = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
+    assert dynamic.slope_N_per_m == pytest.approx(static.stiffness(p_true, n_true), rel=0.10)
