@@ -13,7 +13,6 @@ cycle's dwell times and speeds, each with the accuracy it costs.
 
 import argparse
 import copy
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -54,9 +53,8 @@ def with_levers(scenario, time_step=None, hint=None):
 
 def measure(scenario, targets, config, reference, mesh):
     probing = MakeProbingDiagram(scenario, targets, config, organ_C=mesh)
-    t0 = time.perf_counter()
     records, simulator = run_probes(probing, len(targets))
-    wall = time.perf_counter() - t0
+    wall = probing.extra["advance_s"]
     sim = simulator.get_context().get_time()
     mesh_W = mesh.copy().apply_transform(X_WC(scenario))
     errors = []
@@ -72,6 +70,7 @@ def measure(scenario, targets, config, reference, mesh):
     statuses = {st: sum(r.status == st for r in records) for st in {r.status for r in records}}
     return {
         "wall_per_cycle": wall / len(targets),
+        "setup": probing.extra["setup_s"],
         "sim_per_cycle": sim / len(targets),
         "rtf": sim / wall,
         "error_mean": float(np.mean(errors)) if errors.size else np.nan,
@@ -83,13 +82,16 @@ def measure(scenario, targets, config, reference, mesh):
 def row(label, m):
     return (
         f"{label:34s} {m['wall_per_cycle']:7.2f} {m['sim_per_cycle']:7.2f} {m['rtf']:5.2f} "
-        f"{100 * m['error_mean']:+8.1f} {100 * m['error_max']:7.1f}  {m['statuses']}"
+        f"{100 * m['error_mean']:+8.1f} {100 * m['error_max']:7.1f} {m['setup']:6.2f}  "
+        f"{m['statuses']}"
     )
 
 
 HEADER = (
     f"{'':34s} {'wall s':>7s} {'sim s':>7s} {'RTF':>5s} {'k err %':>8s} {'|max| %':>7s}"
-    "  statuses\n" + " " * 34 + " (per cycle)     (dynamic vs static stiffness)"
+    f" {'setup':>6s}  statuses\n"
+    + " " * 34
+    + " (per cycle)     (dynamic vs static stiffness) (s, once)"
 )
 
 

@@ -4,6 +4,7 @@ Used by the probe-cycle benchmark and the tests, with targets from a fixed
 list; the palpation station puts the estimator in the list's place.
 """
 
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -166,8 +167,11 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
         time_limit: Simulated-time bound, s (default: the probes' limits).
 
     Returns:
-        (records, simulator).
+        (records, simulator); ``probing.extra`` gets ``setup_s`` (creating
+        the simulator and its context: SceneGraph copies the tissue's
+        hydroelastic geometry) and ``advance_s`` (the probing itself).
     """
+    t0 = time.perf_counter()
     simulator = Simulator(probing.diagram)
     context = simulator.get_mutable_context()
     probing.diagram.GetInputPort("robot_feedforward").FixValue(
@@ -191,6 +195,10 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
 
     simulator.set_monitor(monitor)
     limit = time_limit or n_probes * (probing.config.time_limit_s + 2.0)
+    simulator.Initialize()
+    t1 = time.perf_counter()
     simulator.AdvanceTo(limit)
+    probing.extra["setup_s"] = t1 - t0
+    probing.extra["advance_s"] = time.perf_counter() - t1
     probing.logger.close()
     return list(probing.logger.records), simulator

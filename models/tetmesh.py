@@ -100,6 +100,9 @@ def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
     # TetGen's tolerances are relative, but work in mm anyway: its output is
     # then free of the 1e-9-scale coordinates that trip exact predicates.
     scale = 1e3
+    # TetGen merges nearly coplanar input facets (on a coarsely meshed flank,
+    # moving its boundary up to 0.3 mm); keeping them apart ("M") would cost
+    # 2.6x the tetrahedra. The finely meshed probed top is exact either way.
     switches = f"pq{min_ratio}a{max_volume * scale**3:.6g}Q"
     tg = tetgen.TetGen(
         np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)

@@ -132,11 +132,15 @@ class ProbePosition(LeafSystem):
 def AddProbeSensors(builder, plant, robot, config):
     """Wire the wrench and position sensors of a scenario's ``SensorConfig``.
 
+    Noise is drawn once per sensor period, but not faster than the plant
+    steps (a faster draw would never be seen by a discrete plant).
+
     Returns:
         (measured wrench output port (6, tool frame), measured position
         output port (3, world), true wrench output port).
     """
     tool = plant.GetBodyByName("tool", robot)
+    period = max(config.period_s, plant.time_step()) if plant.time_step() > 0 else config.period_s
     wrench = builder.AddNamedSystem("ft_sensor", ContactWrenchSensor(plant, tool))
     builder.Connect(plant.get_contact_results_output_port(), wrench.get_input_port(0))
     builder.Connect(plant.get_body_poses_output_port(), wrench.get_input_port(1))
@@ -148,7 +152,7 @@ def AddProbeSensors(builder, plant, robot, config):
             sigma=np.r_[np.zeros(3), np.full(3, config.force_noise_N)],
             bias=np.r_[np.zeros(3), config.force_bias_N],
             saturation=np.r_[np.full(3, np.inf), np.full(3, sat)],
-            period=config.period_s,
+            period=period,
             seed=config.seed,
         ),
     )
@@ -161,7 +165,7 @@ def AddProbeSensors(builder, plant, robot, config):
             3,
             sigma=config.position_noise_m,
             bias=config.position_bias_m,
-            period=config.period_s,
+            period=period,
             seed=config.seed + 1,
         ),
     )

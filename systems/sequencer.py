@@ -56,7 +56,7 @@ class ProbingConfig:
     # Free-space moves: the height above the organ they run at, m (in W), and
     # the speed of the guarded descent to the first contact, m/s.
     safe_height_m: float = 0.03
-    descent_speed_m_per_s: float = 0.04
+    descent_speed_m_per_s: float = 0.06
     # The lowest z the descent may reach before the probe is no_contact, m.
     floor_m: float = -0.05
     # Faults: the largest force (N; the real silicone set hit its limit

@@ -155,3 +155,22 @@ def test_one_probe_on_each_organ(name, target):
     static = StaticProbe(lambda plant: populate_world(plant, s, mesh), s.probe.radius_m)
     dynamic = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
     assert dynamic.slope_N_per_m == pytest.approx(static.stiffness(p_true, n_true), rel=0.10)
+
+
+@pytest.mark.parametrize("name", ["multimodal", "silicone_artery", "liver_inclusion"])
+def test_stable_over_the_stiffest_feature(name):
+    """Over each scenario's stiffest spot the force loop settles and the probe finishes."""
+    s = LoadScenario(name)
+    mesh = organ_mesh(s)
+    from diagrams.ground_truth import scenario_ground_truth
+
+    truth = scenario_ground_truth(s, spacing=4e-3)
+    stiffest = truth.grid[int(np.argmax(truth.stiffness))]
+    probing = MakeProbingDiagram(s, [stiffest], organ_C=mesh)
+    records, _ = run_probes(probing, 1)
+    r = records[0]
+    assert r.status in ("ok", "force_limit"), f"{name}: {r.status}: {r.note}"
+    assert r.n_samples >= 5
+    forces = np.linalg.norm(r.forces, axis=1)
+    assert forces.max() <= probing.config.force_limit_N + 0.5
+    assert np.all(np.diff(forces) > 0), "force must rise at every step over stiff tissue"

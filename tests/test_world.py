@@ -316,3 +316,55 @@ def test_sensor_reads_the_static_force_and_its_noise_is_seeded(slab):
 
     clipped = held_probe_sim(p_WB, SensorConfig(force_saturation_N=0.5))[0]
     assert clipped[-1, 5] == pytest.approx(0.5) and static[2] > 0.6
+
+
+def read_vtk(path):
+    with open(path) as f:
+        lines = f.read().split("\n")
+    i = next(k for k, line in enumerate(lines) if line.startswith("POINTS"))
+    n = int(lines[i].split()[1])
+    points = np.array([list(map(float, line.split())) for line in lines[i + 1 : i + 1 + n]])
+    j = next(k for k, line in enumerate(lines) if line.startswith("CELLS"))
+    m = int(lines[j].split()[1])
+    cells = np.array([list(map(int, line.split()))[1:] for line in lines[j + 1 : j + 1 + m]])
+    return points, cells
+
+
+def test_collision_surface_is_the_organ_mesh_and_is_cached(scenarios, tmp_path):
+    from models.tetmesh import compliant_mesh_files
+
+    s = scenarios["silicone_artery"]
+    mesh = organ_mesh(s)
+    first = compliant_mesh_files(mesh, s.organ.max_tet_volume_m3, directory=str(tmp_path))
+    again = compliant_mesh_files(mesh, s.organ.max_tet_volume_m3, directory=str(tmp_path))
+    assert not first["cached"] and again["cached"] and again["vtk"] == first["vtk"]
+    moved = mesh.copy().apply_translation([1e-4, 0, 0])
+    assert (
+        compliant_mesh_files(moved, s.organ.max_tet_volume_m3, directory=str(tmp_path))["key"]
+        != first["key"]
+    )
+    points, tets = read_vtk(first["vtk"])
+    faces = np.sort(
+        np.vstack(
+            [tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]], tets[:, [1, 2, 3]]]
+        ),
+        axis=1,
+    )
+    unique, counts = np.unique(faces, axis=0, return_counts=True)
+    boundary = points[np.unique(unique[counts == 1])]
+    # Over the probed top (the ROI and a probe's radius around it, in C) every
+    # boundary point of the tetrahedra is on the organ surface; elsewhere TetGen
+    # may merge nearly coplanar coarse facets, within a fraction of a mm.
+    _, distance, _ = trimesh.proximity.closest_point(mesh, boundary)
+    top = (np.hypot(boundary[:, 0], boundary[:, 1]) < 0.035) & (boundary[:, 2] > -0.01)
+    assert top.sum() > 500
+    assert distance[top].max() < 1e-6, (
+        f"over the ROI the collision surface is {distance[top].max() * 1e3:.4f} mm off the mesh"
+    )
+    assert distance.max() < 0.5e-3
+    # ... and every vertex of the top is a boundary point (nothing was cut off).
+    from scipy.spatial import cKDTree
+
+    v = mesh.vertices
+    gap, _ = cKDTree(boundary).query(v[(np.hypot(v[:, 0], v[:, 1]) < 0.035) & (v[:, 2] > -0.01)])
+    assert gap.max() < 1e-6
