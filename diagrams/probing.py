@@ -91,10 +91,28 @@ class ProbingDiagram:
 
 
 def safe_height(scenario, mesh_C):
-    """A z in the world well above the organ: its top, the ball's radius and 5 mm."""
-    T = X_WC(scenario)
-    top = (mesh_C.vertices @ T[:3, :3].T + T[:3, 3])[:, 2].max()
-    return float(top + scenario.probe.radius_m + 5e-3)
+    """A z in the world clear of the organ over the ROI: its highest point there,
+    the ball's radius and 5 mm. Free-space moves between targets in the ROI
+    run at this height (targets outside it descend from there too)."""
+    from diagrams.ground_truth import surface_under
+    from systems.estimation.domain import RegionOfInterest
+
+    mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
+    roi = RegionOfInterest(scenario.roi_xy_m)
+    # A probe's radius around the ROI: the ball must clear the tissue beside it too.
+    lo, hi = roi.bounds
+    r = scenario.probe.radius_m
+    xs, ys = np.meshgrid(
+        np.linspace(lo[0] - r, hi[0] + r, 15), np.linspace(lo[1] - r, hi[1] + r, 15)
+    )
+    xy = np.column_stack([xs.ravel(), ys.ravel()])
+    top = -np.inf
+    for p in xy:
+        try:
+            top = max(top, surface_under(mesh_W, [p])[0][0, 2])
+        except ValueError:  # beside the organ: nothing below
+            continue
+    return float(top + r + 5e-3)
 
 
 def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=None):

@@ -165,7 +165,7 @@ def liver_lobe():
         return back + _bump(x, y, (-0.015, -0.01), 0.004, 0.016)
 
     return graded_organ(
-        (0.080, 0.055, 0.0275), lift=lift, fine=2e-3, coarse=10e-3, fine_half_width=0.035
+        (0.080, 0.055, 0.0275), lift=lift, fine=2e-3, coarse=10e-3, fine_half_width=0.03
     )
 
 
