@@ -139,7 +139,9 @@ def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=No
         config = ProbingConfig()
     config = replace(
         config,
-        safe_height_m=max(config.safe_height_m, safe_height(scenario, mesh)),
+        safe_height_m=(
+            safe_height(scenario, mesh) if np.isnan(config.safe_height_m) else config.safe_height_m
+        ),
         force_saturation_N=scenario.sensor.force_saturation_N,
         force_noise_N=scenario.sensor.force_noise_N,
     )

@@ -53,9 +53,10 @@ class ProbingConfig:
     n_steps: int = 10
     # Dwell at each step before its sample is taken, s.
     settle_s: float = 0.02
-    # Free-space moves: the height above the organ they run at, m (in W), and
-    # the speed of the guarded descent to the first contact, m/s.
-    safe_height_m: float = 0.03
+    # Free-space moves: the height they run at, m (in W; NaN: let the
+    # probing diagram compute it from the organ under the ROI), and the speed
+    # of the guarded descent to the first contact, m/s.
+    safe_height_m: float = float("nan")
     descent_speed_m_per_s: float = 0.06
     # The lowest z the descent may reach before the probe is no_contact, m.
     floor_m: float = -0.05
@@ -111,6 +112,11 @@ class ProbeSequencer(LeafSystem):
     def __init__(self, config=None, probe_radius=9e-3, period=1e-3):
         super().__init__()
         self._c = config or ProbingConfig()
+        if not np.isfinite(self._c.safe_height_m):
+            raise ValueError(
+                "ProbingConfig.safe_height_m is not set: give the z (m, world) that clears "
+                "the organ, or build with diagrams.probing.MakeProbingDiagram, which computes it"
+            )
         self._r = probe_radius
         self._h = period
         c = self._c

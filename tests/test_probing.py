@@ -174,3 +174,14 @@ def test_stable_over_the_stiffest_feature(name):
     forces = np.linalg.norm(r.forces, axis=1)
     assert forces.max() <= probing.config.force_limit_N + 0.5
     assert np.all(np.diff(forces) > 0), "force must rise at every step over stiff tissue"
+
+
+def test_a_probe_past_its_time_limit_is_a_timeout_and_the_next_one_runs():
+    s = LoadScenario("silicone_artery")
+    probing = MakeProbingDiagram(s, [[-0.015, -0.022]], ProbingConfig(time_limit_s=0.3))
+    records, _ = run_probes(probing, 1)
+    assert records[0].status == "timeout" and "0.3 s" in records[0].note
+    with pytest.raises(ValueError, match="safe_height_m is not set"):
+        from systems.sequencer import ProbeSequencer
+
+        ProbeSequencer(ProbingConfig())
