@@ -1,0 +1,184 @@
+"""The palpation estimator: the estimation core hosted in a Drake system.
+
+On each new ``ProbeRecord`` (an event: the count of finished probes grew, seen
+by a periodic update, not a per-step recomputation) it fits the probe's
+stiffness, adds it to the GP, updates the CMU registration, and picks the
+next target: the initial design first, then the strategy (Ayvali et al.,
+Fig. 4). Everything it knows lives in its abstract state.
+
+Frames: W the world (= the robot frame R); C the organ's CAD frame; the
+registration estimates X_CR.
+"""
+
+import copy
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from systems.estimation.planner import ProbePlanner
+from systems.estimation.probe_log import USABLE_STATUSES
+from systems.estimation.registration import RegistrationError, cmu_register
+from systems.estimation.stiffness import fit_probe_stiffness
+
+
+class EstimatorState:
+    """The estimator's knowledge, copied on write.
+
+    Drake copies the abstract state for every unrestricted update, about 100
+    times a second here, while it changes once a probe. A copy shares the
+    data (``_shared``) until the first change, which makes a private deep
+    copy: so a cloned context never sees another's updates, and an update
+    without a new probe costs nothing.
+    """
+
+    def __init__(self, planner, records=None, registration=None, target=None, seen=0):
+        self._data = {
+            "planner": planner,
+            "records": records or [],
+            "registration": registration,
+            "target": target,
+            "seen": seen,
+        }
+        self._shared = False
+
+    def __deepcopy__(self, memo):
+        other = EstimatorState.__new__(EstimatorState)
+        other._data = self._data
+        other._shared = True
+        self._shared = True
+        return other
+
+    def read(self):
+        return self._data
+
+    def write(self):
+        """The data, made private first if shared with a copy."""
+        if self._shared:
+            self._data = copy.deepcopy(self._data)
+            self._shared = False
+        return self._data
+
+
+class PalpationEstimator(LeafSystem):
+    """Stiffness map, registration and the next probe target, updated per probe.
+
+    Args:
+        roi: ``RegionOfInterest`` in the robot frame.
+        surface: ``SurfaceModel`` of the CAD organ in its frame C, or None
+            to skip the registration.
+        strategy: A strategy name or ``ProbingStrategy``.
+        seed: Seed of the strategy's random choices.
+        n_initial: Initial-design probes (the ROI's vertices, then interior).
+        grid_n: Candidate grid points per side of the ROI's box.
+        period: How often it looks for a new record, s.
+        register_from: Usable probes before the first registration (the full
+            multi-start CMU runs then, and again every ``reregister_every``;
+            between, one refinement from the last estimate).
+
+    Ports (inputs):
+        probe_record (abstract ProbeRecord), probes_done (1).
+
+    Ports (outputs):
+        target (3): the next probe target (x, y, 0) in the robot frame.
+        X_CR (16): the registration estimate, row-major 4x4 (identity before).
+        probes_observed (1): probes the estimator has taken in.
+        estimate (abstract dict): planner, records and registration.
+    """
+
+    def __init__(
+        self,
+        roi,
+        surface=None,
+        strategy="ei",
+        seed=0,
+        n_initial=19,
+        grid_n=60,
+        period=0.01,
+        register_from=10,
+        reregister_every=20,
+    ):
+        super().__init__()
+        self._surface = surface
+        self._register_from = register_from
+        self._reregister_every = reregister_every
+        n_interior = max(0, n_initial - len(roi.vertices))
+        planner = ProbePlanner(
+            roi, strategy=strategy, grid_n=grid_n, seed=seed, n_interior=n_interior
+        )
+        first = planner.next_target()
+        self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
+        self._done = self.DeclareVectorInputPort("probes_done", 1)
+        self._state = self.DeclareAbstractState(
+            Value(EstimatorState(planner, target=np.r_[first, 0.0]))
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Update)
+        ticket = {self.abstract_state_ticket(self._state)}
+        self.DeclareVectorOutputPort(
+            "target", BasicVector(3), self.CalcTarget, prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "X_CR", BasicVector(16), self.CalcTransform, prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "probes_observed", BasicVector(1), self.CalcObserved, prerequisites_of_calc=ticket
+        )
+        self.DeclareAbstractOutputPort(
+            "estimate", lambda: Value(dict()), self.CalcEstimate, prerequisites_of_calc=ticket
+        )
+
+    def _read(self, context):
+        return context.get_abstract_state(self._state).get_value().read()
+
+    def CalcTarget(self, context, output):
+        output.SetFromVector(self._read(context)["target"])
+
+    def CalcTransform(self, context, output):
+        reg = self._read(context)["registration"]
+        output.SetFromVector((np.eye(4) if reg is None else reg.transform).ravel())
+
+    def CalcObserved(self, context, output):
+        output.SetFromVector([self._read(context)["seen"]])
+
+    def CalcEstimate(self, context, output):
+        output.set_value(dict(self._read(context)))
+
+    def Update(self, context, state):
+        holder = state.get_mutable_abstract_state(self._state).get_mutable_value()
+        done = int(self._done.Eval(context)[0])
+        if done <= holder.read()["seen"]:
+            return  # nothing new: the shared data stays shared
+        if done > holder.read()["seen"] + 1:
+            raise RuntimeError(
+                f"{done - holder.read()['seen']} probes finished between two estimator "
+                "updates and only the last record is on the port: lower the estimator's period"
+            )
+        data = holder.write()
+        record = self._record.Eval(context)
+        data["records"].append(record)
+        data["seen"] = done
+        planner = data["planner"]
+        if record.status in USABLE_STATUSES:
+            fit = fit_probe_stiffness(
+                record.positions, record.forces, record.contact_point, record.normal
+            )
+            if fit.valid and fit.slope_N_per_m > 0:
+                planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+        data["registration"] = self._register(data)
+        data["target"] = np.r_[planner.next_target(), 0.0]
+
+    def _register(self, data):
+        if self._surface is None:
+            return None
+        usable = [r for r in data["records"] if r.status in USABLE_STATUSES and r.n_samples]
+        n = len(usable)
+        if n < self._register_from:
+            return data["registration"]
+        previous = data["registration"]
+        full = previous is None or (n - self._register_from) % self._reregister_every == 0
+        try:
+            if full:
+                return cmu_register(self._surface, usable)
+            return cmu_register(self._surface, usable, initial_guesses=[previous.transform])
+        except RegistrationError:
+            return previous
