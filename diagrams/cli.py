@@ -347,6 +347,98 @@ def _replay_figures(out, result):
     ]
 
 
+def cmd_scenarios(args):
+    """List the named scenarios."""
+    from models.scenarios import SCENARIOS_FILE, LoadScenario, scenario_names
+
+    for name in scenario_names():
+        s = LoadScenario(name)
+        print(f"{name:18s} {s.description}")
+    print(f"(from {SCENARIOS_FILE})")
+    return 0
+
+
+def cmd_run(args):
+    """Simulate the palpation station on a named scenario (dynamic fidelity)."""
+    from diagrams.ground_truth import scenario_ground_truth
+    from diagrams.station import MakePalpationStation, RunPalpation
+    from models.scenarios import X_CR, LoadScenario, organ_mesh
+    from systems.estimation.metrics import map_metrics, registration_rms
+    from systems.estimation.pose import pose_parameters_mm_deg
+
+    scenario = LoadScenario(args.scenario)
+    n = args.probes if args.probes is not None else scenario.n_initial + scenario.n_probes
+    os.makedirs(args.out, exist_ok=True)
+    log_path = os.path.join(args.out, "probes.csv")
+    if os.path.exists(log_path):
+        os.remove(log_path)
+    t0 = time.perf_counter()
+    mesh = organ_mesh(scenario)
+    station = MakePalpationStation(
+        scenario, strategy=args.strategy, seed=args.seed, log_path=log_path, organ_C=mesh
+    )
+    t_build = time.perf_counter() - t0
+    bar = _progress(n, f"{args.scenario} {args.strategy}")
+
+    def on_record(record, context):
+        bar.update(1)
+        bar.set_postfix_str(f"probe {record.probe_id}: {record.status}", refresh=False)
+
+    try:
+        records, estimate, simulator = RunPalpation(station, n, on_record=on_record)
+    finally:
+        bar.close()
+    t_run = time.perf_counter() - t0 - t_build
+    truth = scenario_ground_truth(scenario)
+    mean = estimate["planner"].gp.predict(truth.grid)
+    metrics = map_metrics(mean, truth.stiffness)
+    reg = estimate["registration"]
+    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
+    names = ["x_mm", "y_mm", "z_mm", "theta_x_deg", "theta_y_deg", "theta_z_deg"]
+    summary = {
+        "scenario": args.scenario,
+        "fidelity": "dynamic",
+        "strategy": args.strategy,
+        "seed": args.seed,
+        "probes": n,
+        "statuses": {
+            st: sum(r.status == st for r in records) for st in sorted({r.status for r in records})
+        },
+        "true_parameters": dict(
+            zip(names, map(float, pose_parameters_mm_deg(X_CR(scenario))), strict=True)
+        ),
+        "estimated_parameters": None
+        if reg is None
+        else dict(zip(names, map(float, pose_parameters_mm_deg(reg.transform)), strict=True)),
+        "registration_rms_mm": None
+        if reg is None
+        else registration_rms(reg.transform, X_CR(scenario), points) / MM,
+        "registration_residual_mm": None if reg is None else reg.rms / MM,
+        "map": {
+            "rmse_N_per_m": metrics.rmse,
+            "iou": metrics.iou,
+            "f1": metrics.f1,
+            "stiff_threshold_N_per_m": metrics.threshold,
+        },
+        "timings_s": {
+            "build": t_build,
+            "simulate": t_run,
+            "simulated": simulator.get_context().get_time(),
+            "per_probe": t_run / max(n, 1),
+        },
+    }
+    _write_json(os.path.join(args.out, "summary.json"), summary)
+    rms = summary["registration_rms_mm"]
+    print(
+        f"{args.scenario}: {n} probes ({args.strategy}, seed {args.seed}) in {t_run:.0f} s "
+        f"({t_run / max(n, 1):.2f} s a probe): registration RMS "
+        + (f"{rms:.3f} mm" if rms is not None else "n/a")
+        + f"; map RMSE {metrics.rmse:.0f} N/m, stiff-region IoU {metrics.iou:.2f}"
+    )
+    print(f"results in {args.out}: probes.csv (written as it went), summary.json")
+    return 0
+
+
 def _write_json(path, data):
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -436,10 +528,27 @@ def make_parser():
     rep.add_argument("--out", default="results/replay", help="output folder")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=cmd_replay)
+
+    scn = sub.add_parser("scenarios", help="list the named simulated scenarios")
+    scn.set_defaults(func=cmd_scenarios)
+
+    run = sub.add_parser("run", help="simulate the palpation station on a named scenario")
+    run.add_argument("scenario", help="a scenario name (see palpate scenarios)")
+    run.add_argument(
+        "--probes",
+        type=int,
+        default=None,
+        help="probe budget (default: the scenario's, 19 + 100 or 19 + 60)",
+    )
+    run.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--out", default="results/run", help="output folder")
+    run.set_defaults(func=cmd_run)
     return parser
 
 
 def main(argv=None):
+    from models.errors import ScenarioError
     from systems.estimation.probe_log import ProbeLogError
     from systems.estimation.probing_data import ProbingDataError
     from systems.estimation.registration import RegistrationError
@@ -453,6 +562,7 @@ def main(argv=None):
         ProbingDataError,
         RegistrationError,
         ReplayError,
+        ScenarioError,
         FileNotFoundError,
     ) as err:
         print(f"palpate {args.command}: error: {err}", file=sys.stderr)

@@ -52,6 +52,7 @@ class ProbeRecordLogger(LeafSystem):
         self._record = self.DeclareAbstractInputPort("probe_record", _abstract_none())
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self.records = []
+        self.on_record = None  # called with each record as it is collected
         self._writer = ProbeLogWriter(log_path) if log_path else None
         self.DeclarePeriodicPublishEvent(period, 0.0, self.Collect)
 
@@ -62,6 +63,8 @@ class ProbeRecordLogger(LeafSystem):
             self.records.append(record)
             if self._writer is not None:
                 self._writer.write(record)
+            if self.on_record is not None:
+                self.on_record(record, context)
         return EventStatus.Succeeded()
 
     def close(self):
@@ -115,12 +118,17 @@ def safe_height(scenario, mesh_C):
     return float(top + r + 5e-3)
 
 
-def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=None):
+def MakeProbingDiagram(
+    scenario, targets, config=None, log_path=None, organ_C=None, name="probing"
+):
     """The plant with the scenario's tissue, sensors, controller and sequencer.
 
     Args:
         scenario: A ``Scenario``.
-        targets: (k, 2) target (x, y) in the world, m.
+        targets: (k, 2) target (x, y) in the world, m; or a target system
+            (named "estimator" in the diagram) with a ``probes_done`` input,
+            optionally a ``probe_record`` input, and a ``target`` output,
+            such as the PalpationEstimator.
         config: ProbingConfig (default: the paper's procedure, with the
             scenario's sensor range and noise and a safe height above it).
         log_path: Probe log written as the probes finish.
@@ -144,15 +152,25 @@ def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=No
         ),
         force_saturation_N=scenario.sensor.force_saturation_N,
         force_noise_N=scenario.sensor.force_noise_N,
+        position_noise_m=scenario.sensor.position_noise_m,
     )
     wrench, position, _ = AddProbeSensors(builder, plant, robot, scenario.sensor)
-    controller = builder.AddNamedSystem("controller", HybridForceController(period=h))
+    controller = builder.AddNamedSystem(
+        "controller", HybridForceController(period=h, max_speed=config.move_speed_m_per_s)
+    )
     # The sequencer decides at 500 Hz at most: at the 4 mm/s touch speed that
     # is 8 um per decision, and it halves its Python cost at h = 1 ms.
     sequencer = builder.AddNamedSystem(
         "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
     )
-    plan = builder.AddNamedSystem("targets", TargetList(targets))
+    if isinstance(targets, LeafSystem):
+        plan = builder.AddNamedSystem("estimator", targets)
+        if plan.HasInputPort("probe_record"):
+            builder.Connect(
+                sequencer.GetOutputPort("probe_record"), plan.GetInputPort("probe_record")
+            )
+    else:
+        plan = builder.AddNamedSystem("targets", TargetList(targets))
     logger = builder.AddNamedSystem("logger", ProbeRecordLogger(h, log_path))
     for name in ("mode", "position", "force_direction", "force"):
         builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
@@ -171,8 +189,9 @@ def MakeProbingDiagram(scenario, targets, config=None, log_path=None, organ_C=No
     )
     builder.ExportInput(plant.get_actuation_input_port(robot), "robot_feedforward")
     diagram = builder.Build()
-    diagram.set_name("probing")
+    diagram.set_name(name)
     out = ProbingDiagram(diagram, plant, robot, tissue, controller, sequencer, logger, config)
+    out.extra["target_system"] = plan
     out.extra["gravity_feedforward"] = np.array([0.0, 0.0, weight])
     return out
 
@@ -205,10 +224,18 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
     done_port = probing.sequencer.GetOutputPort("probes_done")
     sequencer_context = probing.sequencer.GetMyContextFromRoot(context)
 
+    plan = probing.extra["target_system"]
+    observed = (
+        plan.GetOutputPort("probes_observed") if plan.HasOutputPort("probes_observed") else None
+    )
+    plan_context = plan.GetMyContextFromRoot(context)
+
     def monitor(root_context):
+        # The budget is spent once the last record is logged (and learned from).
         if (
             done_port.Eval(sequencer_context)[0] >= n_probes
             and len(probing.logger.records) >= n_probes
+            and (observed is None or observed.Eval(plan_context)[0] >= n_probes)
         ):
             return EventStatus.ReachedTermination(probing.diagram, "probe budget spent")
         return EventStatus.Succeeded()

@@ -21,13 +21,10 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 
 from models import organs
+from models.errors import ScenarioError
 
 SCENARIOS_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios.yaml")
 FEATURE_KINDS = ("blob", "tube", "prism")
-
-
-class ScenarioError(ValueError):
-    """An invalid scenario; names the scenario, the field and what to change."""
 
 
 @dataclass

@@ -67,6 +67,11 @@ class ProbingConfig:
     # The sensor's range and noise, to tell a fault and to set the touch.
     force_saturation_N: float = 20.0
     force_noise_N: float = 0.0
+    # The position sensor's noise, to tell when a move has arrived, m.
+    position_noise_m: float = 0.0
+    # The controller's speed limit for moves (a move takes at least its
+    # length over this), m/s.
+    move_speed_m_per_s: float = 0.1
 
 
 class SequencerState(dict):
@@ -122,6 +127,9 @@ class ProbeSequencer(LeafSystem):
         c = self._c
         # A touch must stand out of the noise: 4 sigma of a 3-sample mean.
         self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(3))
+        self._settle_tol = max(c.contact_tolerance_N, 3 * c.force_noise_N / np.sqrt(10))
+        # A measured position is "there" within 3 sigma of its noise (3-D).
+        self._position_tol = 3 * np.sqrt(3) * c.position_noise_m
         self._target = self.DeclareVectorInputPort("target", 3)
         self._wrench = self.DeclareVectorInputPort("wrench", 6)
         self._position = self.DeclareVectorInputPort("position", 3)
@@ -172,6 +180,7 @@ class ProbeSequencer(LeafSystem):
                 "hold_force": np.zeros(3),
                 "first_touch": np.zeros(3),
                 "armed": False,
+                "move_time": 0.0,
                 "n_sum": 0,
                 "f_window": [],
                 "step": 0,
@@ -220,7 +229,7 @@ class ProbeSequencer(LeafSystem):
         elapsed = t - s["t_phase"]
         if phase == "move_above":
             # Free space, to the safe height above the target.
-            if np.linalg.norm(p - s["setpoint"]) < 2e-4:
+            if self._arrived(s, p, t, 2e-4):
                 self._enter(s, "descend", t)
                 s["start"] = p.copy()
         elif phase == "descend":
@@ -234,6 +243,7 @@ class ProbeSequencer(LeafSystem):
                 s["force"] = np.array([c.contact_force_N])
                 s["setpoint"] = np.array([s["target"][0], s["target"][1], p[2]])
                 s["first_touch"] = p.copy()
+                s["f_window"] = []
             elif p[2] < c.floor_m:
                 self._finish(
                     s,
@@ -242,8 +252,12 @@ class ProbeSequencer(LeafSystem):
                     f"no tissue down to the travel limit z = {c.floor_m * 1e3:.1f} mm",
                 )
         elif phase == "press":
-            # Step 1: "a 0.5 N contact under hybrid force/motion control".
-            if abs(np.dot(f, s["direction"]) - c.contact_force_N) > c.contact_tolerance_N:
+            # Step 1: "a 0.5 N contact under hybrid force/motion control",
+            # judged on a 10-sample mean (its tolerance widened to 3 sigma of
+            # that mean when the sensor is noisy).
+            window = (s["f_window"] + [float(np.dot(f, s["direction"]))])[-10:]
+            s["f_window"] = window
+            if len(window) < 10 or abs(np.mean(window) - c.contact_force_N) > self._settle_tol:
                 s["t_phase"] = t  # restart the settle timer
             elif elapsed >= c.settle_s:
                 self._enter(s, "hold", t)
@@ -260,11 +274,15 @@ class ProbeSequencer(LeafSystem):
                 self._enter(s, "retreat", t)
                 s["mode"] = np.array([POSITION_MODE])
                 depth = max(0.0, float(np.dot(s["first_touch"] - p, s["normal"])))
-                s["start"] = p + (depth + c.retreat_m) * s["normal"]
+                # Past the first touch by the margin, widened by the position
+                # noise of the two readings the depth comes from.
+                margin = c.retreat_m + 3 * np.sqrt(2) * c.position_noise_m
+                s["start"] = p + (depth + margin) * s["normal"]
                 s["setpoint"] = s["start"].copy()
+                s["move_time"] = t + np.linalg.norm(s["setpoint"] - p) / c.move_speed_m_per_s
         elif phase == "retreat":
             # Step 3, first half: back off along the normal.
-            if np.linalg.norm(p - s["setpoint"]) < 5e-5:
+            if self._arrived(s, p, t, 5e-5):
                 self._enter(s, "reapproach", t)
                 s["start"] = p.copy()
                 s["f_window"] = []
@@ -304,7 +322,7 @@ class ProbeSequencer(LeafSystem):
                     s["setpoint"] = s["touch"] - s["step"] * c.step_m * s["normal"]
         elif phase == "retract":
             # Back to free space above the organ, then the next target.
-            if np.linalg.norm(p - s["setpoint"]) < 2e-4:
+            if self._arrived(s, p, t, 2e-4):
                 self._begin_probe(s, context, t, p)
 
     def _begin_probe(self, s, context, t, p):
@@ -327,6 +345,13 @@ class ProbeSequencer(LeafSystem):
             note="",
         )
         s["setpoint"] = np.array([target[0], target[1], self._c.safe_height_m])
+        s["move_time"] = t + np.linalg.norm(s["setpoint"] - p) / self._c.move_speed_m_per_s
+
+    def _arrived(self, s, p, t, tol):
+        """A free move is done: its time at full speed has passed and the
+        measured position is within ``tol`` (or 3 sigma of its noise)."""
+        near = np.linalg.norm(p - s["setpoint"]) < max(tol, self._position_tol)
+        return near and t >= s.get("move_time", 0.0)
 
     def _enter(self, s, phase, t):
         s["phase"] = phase
@@ -398,4 +423,5 @@ class ProbeSequencer(LeafSystem):
         s["mode"] = np.array([POSITION_MODE])
         p = s["setpoint"]
         s["setpoint"] = np.array([p[0], p[1], self._c.safe_height_m])
+        s["move_time"] = t + np.linalg.norm(s["setpoint"] - p) / self._c.move_speed_m_per_s
         self._enter(s, "retract", t)
