@@ -232,11 +232,16 @@ class ProbeSequencer(LeafSystem):
             if self._arrived(s, p, t, 2e-4):
                 self._enter(s, "descend", t)
                 s["start"] = p.copy()
+                s["f_window"] = []
         elif phase == "descend":
             # Step 1, first half: a guarded descent until the tissue is felt.
             z = s["start"][2] - c.descent_speed_m_per_s * elapsed
             s["setpoint"] = np.array([s["target"][0], s["target"][1], z])
-            if np.dot(f, _UP) > self._touch:
+            # The same 3-sample touch as the re-approach: a single noisy sample
+            # over the threshold (1 % of them at 0.1 N noise) is not the tissue.
+            window = (s["f_window"] + [float(np.dot(f, _UP))])[-3:]
+            s["f_window"] = window
+            if len(window) == 3 and np.mean(window) > self._touch:
                 self._enter(s, "press", t)
                 s["mode"] = np.array([HYBRID_MODE])
                 s["direction"] = _UP.copy()

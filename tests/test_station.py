@@ -10,21 +10,8 @@ from diagrams.station import MakePalpationStation, RunPalpation
 from models.scenarios import LoadScenario, scenario_names
 from systems.estimation.probe_log import read_probe_log
 
-NOISY_CORNER = pytest.mark.xfail(
-    strict=True,
-    reason="known bug: under the 0.1 N / 0.3 mm noise the probe at the ROI's (17, -26) mm "
-    "corner on the organ's flank retreats along a 25-degree normal from about 8 mm and "
-    "never touches again (no_contact); the noise-free scenarios pass there",
-)
 
-
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=NOISY_CORNER) if n == "multimodal_noisy" else n
-        for n in scenario_names()
-    ],
-)
+@pytest.mark.parametrize("name", scenario_names())
 def test_every_scenario_smoke_runs_through_the_station(name, tmp_path):
     s = LoadScenario(name)
     log = tmp_path / "probes.csv"
