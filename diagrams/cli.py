@@ -428,6 +428,33 @@ def cmd_run(args):
         },
     }
     _write_json(os.path.join(args.out, "summary.json"), summary)
+    truth.to_csv(os.path.join(args.out, "ground_truth.csv"))
+    from analysis.plots import save_map
+
+    lo, hi = float(truth.stiffness.min()), float(truth.stiffness.max())
+    save_map(
+        os.path.join(args.out, "ground_truth.png"),
+        truth.grid,
+        truth.stiffness,
+        truth.roi,
+        f"{args.scenario}: ground truth",
+        lo,
+        hi,
+        metrics.threshold,
+    )
+    contacts = [r.contact_point for r in records if np.all(np.isfinite(r.contact_point))]
+    save_map(
+        os.path.join(args.out, "estimate.png"),
+        truth.grid,
+        mean,
+        truth.roi,
+        f"{args.scenario}: GP estimate after {n} probes, probing order",
+        lo,
+        hi,
+        metrics.threshold,
+        points=np.array(contacts),
+        order=True,
+    )
     rms = summary["registration_rms_mm"]
     print(
         f"{args.scenario}: {n} probes ({args.strategy}, seed {args.seed}) in {t_run:.0f} s "
@@ -435,7 +462,10 @@ def cmd_run(args):
         + (f"{rms:.3f} mm" if rms is not None else "n/a")
         + f"; map RMSE {metrics.rmse:.0f} N/m, stiff-region IoU {metrics.iou:.2f}"
     )
-    print(f"results in {args.out}: probes.csv (written as it went), summary.json")
+    print(
+        f"results in {args.out}: probes.csv (written as it went), summary.json, "
+        "ground_truth.csv, ground_truth.png, estimate.png"
+    )
     return 0
 
 

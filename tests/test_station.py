@@ -34,6 +34,8 @@ def test_palpate_run_writes_its_outputs_and_names_bad_scenarios(tmp_path, capsys
     assert summary["probes"] == 3 and summary["statuses"] == {"ok": 3}
     assert summary["true_parameters"]["x_mm"] == pytest.approx(5.0)
     assert len(read_probe_log(out / "probes.csv")) == 3
+    for figure in ("ground_truth.png", "estimate.png"):
+        assert (out / figure).stat().st_size > 10_000
     capsys.readouterr()
     assert main(["run", "no_such_organ", "--out", str(out)]) == 2
     err = capsys.readouterr().err
