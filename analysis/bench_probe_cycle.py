@@ -16,11 +16,10 @@ import copy
 from dataclasses import replace
 
 import numpy as np
-import trimesh
 
 from diagrams.probing import MakeProbingDiagram, run_probes
 from diagrams.static_probe import StaticProbe
-from models.features import smooth_normals
+from models.features import closest_surface
 from models.scenarios import X_WC, LoadScenario, organ_mesh, scenario_names
 from models.world import populate_world
 from systems.estimation.domain import RegionOfInterest
@@ -61,8 +60,8 @@ def measure(scenario, targets, config, reference, mesh):
     for r in records:
         if r.status not in ("ok", "force_limit") or r.n_samples < 3:
             continue
-        p, _, face = trimesh.proximity.closest_point(mesh_W, [r.contact_point])
-        n = smooth_normals(mesh_W, p, face)[0]
+        p, n = closest_surface(mesh_W, [r.contact_point])
+        n = n[0]
         dynamic = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
         static = reference.stiffness(p[0], n)
         errors.append(dynamic.slope_N_per_m / static - 1)

@@ -58,7 +58,7 @@ def main(argv=None):
         build_time(scenario, mesh)  # fill the real cache
         probe, t_cached = build_time(scenario, mesh)
         tets = sum(f["tetrahedra"] for f in probe.tissue.files.values())
-        truth = scenario_ground_truth(scenario, spacing=args.spacing, probe=probe)
+        truth = scenario_ground_truth(scenario, spacing=args.spacing, probe=probe, organ_C=mesh)
         k = truth.stiffness
         base = float(np.median(k))
         truth.to_csv(os.path.join(args.out, f"{name}.csv"))

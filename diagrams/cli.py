@@ -389,7 +389,7 @@ def cmd_run(args):
     finally:
         bar.close()
     t_run = time.perf_counter() - t0 - t_build
-    truth = scenario_ground_truth(scenario)
+    truth = scenario_ground_truth(scenario, organ_C=mesh)
     mean = estimate["planner"].gp.predict(truth.grid)
     metrics = map_metrics(mean, truth.stiffness)
     reg = estimate["registration"]

@@ -49,12 +49,7 @@ class ScenarioGroundTruth:
         )
 
 
-def surface_under(mesh_W, xy, what="roi_xy_m"):
-    """Top surface points and smooth normals straight below (x, y) in the world."""
-    return top_surface(mesh_W, xy, what)
-
-
-def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTHS):
+def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTHS, organ_C=None):
     """The exhaustive-grid ground truth of a scenario.
 
     Args:
@@ -62,12 +57,13 @@ def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTH
         spacing: Grid spacing, m (default the scenario's).
         probe: A ``StaticProbe`` of the scenario, if already built.
         depths: Indentation depths, m.
+        organ_C: The organ mesh, if already made.
 
     Returns:
         ScenarioGroundTruth.
     """
     t0 = time.perf_counter()
-    mesh_C = organ_mesh(scenario)
+    mesh_C = organ_mesh(scenario) if organ_C is None else organ_C
     if probe is None:
         probe = StaticProbe(
             lambda plant: populate_world(plant, scenario, mesh_C), scenario.probe.radius_m
@@ -75,7 +71,7 @@ def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTH
     roi = RegionOfInterest(scenario.roi_xy_m)
     grid = roi.grid(spacing=spacing or scenario.ground_truth_spacing_m)
     mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
-    points, normals = surface_under(mesh_W, grid)
+    points, normals = top_surface(mesh_W, grid, "roi_xy_m")
     stiffness = np.array(
         [probe.stiffness(p, n, depths) for p, n in zip(points, normals, strict=True)]
     )

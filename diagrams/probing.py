@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, EventStatus, LeafSystem
@@ -49,7 +50,7 @@ class ProbeRecordLogger(LeafSystem):
 
     def __init__(self, period=1e-3, log_path=None):
         super().__init__()
-        self._record = self.DeclareAbstractInputPort("probe_record", _abstract_none())
+        self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self.records = []
         self.on_record = None  # called with each record as it is collected
@@ -72,12 +73,6 @@ class ProbeRecordLogger(LeafSystem):
             self._writer.close()
 
 
-def _abstract_none():
-    from pydrake.common.value import Value
-
-    return Value(object())
-
-
 @dataclass
 class ProbingDiagram:
     """The built diagram and the handles a caller needs."""
@@ -97,7 +92,7 @@ def safe_height(scenario, mesh_C):
     """A z in the world clear of the organ over the ROI: its highest point there,
     the ball's radius and 5 mm. Free-space moves between targets in the ROI
     run at this height (targets outside it descend from there too)."""
-    from diagrams.ground_truth import surface_under
+    from models.features import top_surface
     from systems.estimation.domain import RegionOfInterest
 
     mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
@@ -109,13 +104,8 @@ def safe_height(scenario, mesh_C):
         np.linspace(lo[0] - r, hi[0] + r, 15), np.linspace(lo[1] - r, hi[1] + r, 15)
     )
     xy = np.column_stack([xs.ravel(), ys.ravel()])
-    top = -np.inf
-    for p in xy:
-        try:
-            top = max(top, surface_under(mesh_W, [p])[0][0, 2])
-        except ValueError:  # beside the organ: nothing below
-            continue
-    return float(top + r + 5e-3)
+    points, _ = top_surface(mesh_W, xy, missing="nan")  # NaN beside the organ
+    return float(np.nanmax(points[:, 2]) + r + 5e-3)
 
 
 def MakeProbingDiagram(

@@ -16,6 +16,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
 from systems.estimation.stiffness import fit_stiffness
+from systems.sensors import tool_contact_wrench
 
 # The paper's probe: 10 steps of 0.3 mm from the zero-force contact.
 PAPER_DEPTHS = np.arange(1, 11) * 0.3e-3
@@ -44,26 +45,15 @@ class StaticProbe:
         self.plant_context = self.plant.GetMyContextFromRoot(self.context)
         self.probe_radius = probe_radius
         self._results = self.plant.get_contact_results_output_port()
-        self._tool = self.plant.GetBodyByName("tool", self.robot).index()
+        tool = self.plant.GetBodyByName("tool", self.robot)
+        self._tool = tool.index()
+        self._tool_geometries = set(self.plant.GetCollisionGeometriesForBody(tool))
 
     def force(self, p_WB):
         """Force of the tissue on the ball with its centre at ``p_WB``, N (in W)."""
         self.plant.SetPositions(self.plant_context, self.robot, np.asarray(p_WB, dtype=float))
         results = self._results.Eval(self.plant_context)
-        f = np.zeros(3)
-        for i in range(results.num_hydroelastic_contacts()):
-            info = results.hydroelastic_contact_info(i)
-            # F_Ac_W acts on the body of the surface's geometry M.
-            body_M = self.plant.GetBodyFromFrameId(
-                self.scene_graph.model_inspector().GetFrameId(info.contact_surface().id_M())
-            ).index()
-            sign = 1.0 if body_M == self._tool else -1.0
-            f += sign * info.F_Ac_W().translational()
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            sign = 1.0 if info.bodyB_index() == self._tool else -1.0
-            f += sign * info.contact_force()
-        return f
+        return tool_contact_wrench(results, self._tool_geometries, self._tool, p_WB)[1]
 
     def pressure_gradient(self, p_WS, n_W, depth=2e-3, geometry=None):
         """The tissue's pressure gradient along -n under a posed probe, Pa/m.

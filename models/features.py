@@ -26,19 +26,24 @@ class FeatureError(ValueError):
     """A feature that cannot be built where it was asked for; names the field."""
 
 
-def top_surface(mesh, xy, what="feature"):
-    """Top surface points and outward normals above (x, y) in the organ frame.
+def top_surface(mesh, xy, what="feature", missing="raise"):
+    """Top surface points and outward normals above (x, y) in the mesh's frame.
+
+    Rays are cast down the mesh frame's -z: in the organ frame C for a
+    feature, in the world for a posed organ (the ROI, the ground truth).
 
     Args:
         mesh: The organ, trimesh.Trimesh, m.
         xy: (k, 2) positions, m.
         what: Named in the error.
+        missing: "raise" for an error at a position with no surface below,
+            "nan" to return NaN there.
 
     Returns:
         (points (k, 3), normals (k, 3)).
 
     Raises:
-        FeatureError: if a position is not above the organ.
+        FeatureError: if a position is not above the organ (missing="raise").
     """
     xy = np.atleast_2d(np.asarray(xy, dtype=float))
     top = mesh.bounds[1][2] + 0.01
@@ -53,14 +58,23 @@ def top_surface(mesh, xy, what="feature"):
         if np.isnan(points[ray, 2]) or loc[2] > points[ray, 2]:
             points[ray] = loc
             faces[ray] = tri
-    missing = np.flatnonzero(faces < 0)
-    if missing.size:
-        bad = xy[missing[0]] * 1e3
+    miss = faces < 0
+    if miss.any() and missing == "raise":
+        bad = xy[np.flatnonzero(miss)[0]] * 1e3
         raise FeatureError(
             f"{what}: ({bad[0]:.1f}, {bad[1]:.1f}) mm is not above the organ (no surface "
             "below it in the organ frame); move it onto the organ"
         )
-    return points, smooth_normals(mesh, points, faces)
+    normals = np.full((len(xy), 3), np.nan)
+    if (~miss).any():
+        normals[~miss] = smooth_normals(mesh, points[~miss], faces[~miss])
+    return points, normals
+
+
+def closest_surface(mesh, points):
+    """The surface points nearest to ``points`` and the smooth normals there."""
+    p, _, faces = trimesh.proximity.closest_point(mesh, np.atleast_2d(points))
+    return p, smooth_normals(mesh, p, faces)
 
 
 def smooth_normals(mesh, points, faces):

@@ -98,10 +98,6 @@ class TissueGeometry:
     features: list = field(default_factory=list)
     files: dict = field(default_factory=dict)
 
-    def mesh_W(self):
-        """The organ surface in the world frame."""
-        return self.mesh_C.copy().apply_transform(self.X_WC.GetAsMatrix4())
-
 
 def feature_mesh(organ_C, feature):
     """The closed surface of a ``StiffFeature`` in the organ frame."""
@@ -126,6 +122,7 @@ def AddTissue(
     max_tet_volume=2e-8,
     name="organ",
     resolution_hint=2e-3,
+    feature_meshes=None,
 ):
     """Add an organ as compliant hydroelastic tissue anchored to the world.
 
@@ -144,6 +141,8 @@ def AddTissue(
         max_tet_volume: Largest tetrahedron of the tissue mesh, m^3.
         name: Geometry name of the organ.
         resolution_hint: Ignored by Drake for a .vtk; kept for primitives.
+        feature_meshes: The features' surfaces in C, if already made (e.g. by
+            ``check_scenario_geometry``); else made here.
 
     Returns:
         TissueGeometry.
@@ -152,8 +151,9 @@ def AddTissue(
     tissue = TissueGeometry(name, mesh_C, X_WC, modulus)
     world = plant.world_body()
     parts = [(name, mesh_C, modulus, max_tet_volume)]
-    for i, feature in enumerate(features):
-        fmesh = feature_mesh(mesh_C, feature)
+    if feature_meshes is None:
+        feature_meshes = [feature_mesh(mesh_C, f) for f in features]
+    for i, (feature, fmesh) in enumerate(zip(features, feature_meshes, strict=True)):
         fname = f"{name}_feature{i}_{feature.kind}"
         tissue.features.append((fname, fmesh, feature.modulus_Pa))
         parts.append((fname, fmesh, feature.modulus_Pa, min(max_tet_volume, fmesh.volume / 20)))
@@ -191,7 +191,7 @@ def populate_world(plant, scenario, organ_C=None):
     p = scenario.probe
     o = scenario.organ
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
-    check_scenario_geometry(scenario, mesh)
+    feature_meshes = check_scenario_geometry(scenario, mesh)
     robot = AddCartesianProbe(
         plant, p.radius_m, p.resolution_hint_m, o.dissipation_s_per_m, p.kp_N_per_m, p.kd_N_s_per_m
     )
@@ -203,12 +203,16 @@ def populate_world(plant, scenario, organ_C=None):
         o.features,
         o.dissipation_s_per_m,
         o.max_tet_volume_m3,
+        feature_meshes=feature_meshes,
     )
     return robot, tissue
 
 
 def check_scenario_geometry(scenario, mesh_C):
     """Check that the organ is closed, the features inside it, the ROI over it.
+
+    Returns:
+        The features' surfaces in the organ frame (made to check them).
 
     Raises:
         ScenarioError: naming the field at fault.
@@ -222,6 +226,7 @@ def check_scenario_geometry(scenario, mesh_C):
         check_closed(mesh_C, "organ")
     except TetMeshError as err:
         raise ScenarioError(f"organ: {err}") from None
+    meshes = []
     for i, feature in enumerate(scenario.organ.features):
         name = f"organ.features[{i}]"
         try:
@@ -234,6 +239,7 @@ def check_scenario_geometry(scenario, mesh_C):
                 f"{name} ({feature.kind}): {outside.sum()} of {len(outside)} of its surface "
                 "points are outside the organ; make it smaller or bury it less deep"
             )
+        meshes.append(fmesh)
     mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
     roi = RegionOfInterest(scenario.roi_xy_m)
     try:
@@ -243,3 +249,4 @@ def check_scenario_geometry(scenario, mesh_C):
             f"{err} (the ROI is in the robot frame: every point of it must have the organ "
             "below it)"
         ) from None
+    return meshes

@@ -42,25 +42,42 @@ class ContactWrenchSensor(LeafSystem):
     def CalcWrench(self, context, output):
         results = self._contact_port.Eval(context)
         X_WT = self._poses_port.Eval(context)[int(self._tool_index)]
-        p_WT = X_WT.translation()
-        torque, force = np.zeros(3), np.zeros(3)
-        for i in range(results.num_hydroelastic_contacts()):
-            info = results.hydroelastic_contact_info(i)
-            # F_Ac_W is the force on the body of geometry M, at the centroid C.
-            sign = 1.0 if info.contact_surface().id_M() in self._tool_geometries else -1.0
-            F = info.F_Ac_W()
-            f = sign * F.translational()
-            p_WC = info.contact_surface().centroid()
-            torque += sign * F.rotational() + np.cross(p_WC - p_WT, f)
-            force += f
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            sign = 1.0 if info.bodyB_index() == self._tool_index else -1.0
-            f = sign * info.contact_force()
-            torque += np.cross(info.contact_point() - p_WT, f)
-            force += f
+        torque, force = tool_contact_wrench(
+            results, self._tool_geometries, self._tool_index, X_WT.translation()
+        )
         R_TW = X_WT.rotation().inverse().matrix()
         output.SetFromVector(np.concatenate([R_TW @ torque, R_TW @ force]))
+
+
+def tool_contact_wrench(results, tool_geometries, tool_index, p_WT):
+    """The contact wrench on the tool about its origin, in world axes.
+
+    Args:
+        results: The plant's ContactResults.
+        tool_geometries: Set of the tool's collision GeometryIds.
+        tool_index: The tool's BodyIndex.
+        p_WT: (3,) the tool origin in W, m.
+
+    Returns:
+        (torque (3,), force (3,)), N m and N.
+    """
+    torque, force = np.zeros(3), np.zeros(3)
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        # F_Ac_W is the force on the body of geometry M, at the centroid C.
+        sign = 1.0 if info.contact_surface().id_M() in tool_geometries else -1.0
+        F = info.F_Ac_W()
+        f = sign * F.translational()
+        p_WC = info.contact_surface().centroid()
+        torque += sign * F.rotational() + np.cross(p_WC - p_WT, f)
+        force += f
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        sign = 1.0 if info.bodyB_index() == tool_index else -1.0
+        f = sign * info.contact_force()
+        torque += np.cross(info.contact_point() - p_WT, f)
+        force += f
+    return torque, force
 
 
 class NoisySensor(LeafSystem):

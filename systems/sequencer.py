@@ -187,8 +187,6 @@ class ProbeSequencer(LeafSystem):
                 "positions": [],
                 "forces": [],
                 "times": [],
-                "status": "ok",
-                "note": "",
                 "record": None,
                 "done": 0,
             }
@@ -346,8 +344,6 @@ class ProbeSequencer(LeafSystem):
             positions=[],
             forces=[],
             times=[],
-            status="ok",
-            note="",
         )
         s["setpoint"] = np.array([target[0], target[1], self._c.safe_height_m])
         s["move_time"] = t + np.linalg.norm(s["setpoint"] - p) / self._c.move_speed_m_per_s
@@ -423,7 +419,6 @@ class ProbeSequencer(LeafSystem):
             note=note,
         )
         s["done"] += 1
-        s["status"] = status
         # A safe retreat: straight up (away from any tissue) in position mode.
         s["mode"] = np.array([POSITION_MODE])
         p = s["setpoint"]

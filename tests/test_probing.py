@@ -8,6 +8,7 @@ import trimesh
 
 from diagrams.probing import MakeProbingDiagram, run_probes
 from diagrams.static_probe import StaticProbe
+from models import features
 from models.scenarios import X_WC, LoadScenario, organ_mesh
 from models.world import populate_world
 from systems.control import HybridForceController
@@ -17,10 +18,8 @@ from systems.sequencer import ProbingConfig
 
 def closest_surface(mesh_W, point):
     """The true surface point nearest to a recorded contact, and its normal."""
-    from models.features import smooth_normals
-
-    p, _, face = trimesh.proximity.closest_point(mesh_W, [point])
-    return p[0], smooth_normals(mesh_W, p, face)[0]
+    p, n = features.closest_surface(mesh_W, [point])
+    return p[0], n[0]
 
 
 def probe_and_check(scenario, targets, mesh=None):

@@ -9,8 +9,8 @@ import trimesh
 from pydrake.math import RigidTransform
 
 from analysis.data import data_dir
-from diagrams.ground_truth import surface_under
 from diagrams.static_probe import PAPER_DEPTHS, StaticProbe
+from models.features import top_surface
 from models.scenarios import (
     X_WC,
     LoadScenario,
@@ -123,7 +123,7 @@ def test_the_paper_scenarios_are_there(scenarios):
 
 def roi_surface(scenario, mesh, spacing=4e-3):
     grid = RegionOfInterest(scenario.roi_xy_m).grid(spacing=spacing)
-    return surface_under(mesh.copy().apply_transform(X_WC(scenario)), grid)
+    return top_surface(mesh.copy().apply_transform(X_WC(scenario)), grid)
 
 
 @pytest.mark.parametrize("name", ["silicone_artery", "liver_inclusion"])
@@ -155,8 +155,6 @@ def feature_anchor_W(scenario, feature, mesh):
         xy = 0.5 * (path[1] + path[2]) if len(path) > 2 else path.mean(axis=0)
     else:
         xy = np.mean(feature.polygon_xy_m, axis=0)
-    from models.features import top_surface
-
     p_C, n_C = top_surface(mesh, [xy])
     T = X_WC(scenario)
     return T[:3, :3] @ p_C[0] + T[:3, 3], T[:3, :3] @ n_C[0]
