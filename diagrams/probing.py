@@ -54,7 +54,7 @@ class ProbeRecordLogger(LeafSystem):
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self.records = []
         self.on_record = None  # called with each record as it is collected
-        self._writer = ProbeLogWriter(log_path) if log_path else None
+        self._writer = ProbeLogWriter(log_path, append=False) if log_path else None
         self.DeclarePeriodicPublishEvent(period, 0.0, self.Collect)
 
     def Collect(self, context):
@@ -108,8 +108,32 @@ def safe_height(scenario, mesh_C):
     return float(np.nanmax(points[:, 2]) + r + 5e-3)
 
 
+def AddVisualization(builder, plant, scene_graph, meshcat, publish_period):
+    """Meshcat drawings of the world (illustration geometry) and of the
+    contact (force arrows, hydroelastic pressure) at ``publish_period``."""
+    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+    from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+
+    MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat, MeshcatVisualizerParams(publish_period=publish_period)
+    )
+    ContactVisualizer.AddToBuilder(
+        builder,
+        plant,
+        meshcat,
+        ContactVisualizerParams(publish_period=publish_period, newtons_per_meter=20.0),
+    )
+
+
 def MakeProbingDiagram(
-    scenario, targets, config=None, log_path=None, organ_C=None, name="probing"
+    scenario,
+    targets,
+    config=None,
+    log_path=None,
+    organ_C=None,
+    name="probing",
+    meshcat=None,
+    publish_period=0.05,
 ):
     """The plant with the scenario's tissue, sensors, controller and sequencer.
 
@@ -123,6 +147,9 @@ def MakeProbingDiagram(
             scenario's sensor range and noise and a safe height above it).
         log_path: Probe log written as the probes finish.
         organ_C: The organ mesh, if already made.
+        name: The diagram's name.
+        meshcat: A Meshcat to draw the world and the contact on, or None.
+        publish_period: Meshcat's publish period in simulated time, s.
 
     Returns:
         ProbingDiagram.
@@ -130,9 +157,11 @@ def MakeProbingDiagram(
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     h = scenario.plant_config.time_step
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     robot, tissue = populate_world(plant, scenario, mesh)
     plant.Finalize()
+    if meshcat is not None:
+        AddVisualization(builder, plant, scene_graph, meshcat, publish_period)
     if config is None:
         config = ProbingConfig()
     config = replace(
@@ -186,6 +215,29 @@ def MakeProbingDiagram(
     return out
 
 
+def budget_monitor(diagram, root_context, prober, logger, plan, n_probes):
+    """A simulator monitor that ends the run once the probe budget is spent:
+    ``n_probes`` probes done by ``prober``, logged by ``logger`` and, if
+    ``plan`` reports ``probes_observed``, learned from."""
+    done = prober.GetOutputPort("probes_done")
+    prober_context = prober.GetMyContextFromRoot(root_context)
+    observed = (
+        plan.GetOutputPort("probes_observed") if plan.HasOutputPort("probes_observed") else None
+    )
+    plan_context = plan.GetMyContextFromRoot(root_context)
+
+    def monitor(context):
+        if (
+            done.Eval(prober_context)[0] >= n_probes
+            and len(logger.records) >= n_probes
+            and (observed is None or observed.Eval(plan_context)[0] >= n_probes)
+        ):
+            return EventStatus.ReachedTermination(diagram, "probe budget spent")
+        return EventStatus.Succeeded()
+
+    return monitor
+
+
 def run_probes(probing, n_probes, start=None, time_limit=None):
     """Simulate until ``n_probes`` probes are done (a monitor ends it).
 
@@ -211,26 +263,16 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
         start = np.array([0.0, 0.0, probing.config.safe_height_m])
     probing.plant.SetPositions(plant_context, probing.robot, start)
     probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), start)
-    done_port = probing.sequencer.GetOutputPort("probes_done")
-    sequencer_context = probing.sequencer.GetMyContextFromRoot(context)
-
-    plan = probing.extra["target_system"]
-    observed = (
-        plan.GetOutputPort("probes_observed") if plan.HasOutputPort("probes_observed") else None
+    simulator.set_monitor(
+        budget_monitor(
+            probing.diagram,
+            context,
+            probing.sequencer,
+            probing.logger,
+            probing.extra["target_system"],
+            n_probes,
+        )
     )
-    plan_context = plan.GetMyContextFromRoot(context)
-
-    def monitor(root_context):
-        # The budget is spent once the last record is logged (and learned from).
-        if (
-            done_port.Eval(sequencer_context)[0] >= n_probes
-            and len(probing.logger.records) >= n_probes
-            and (observed is None or observed.Eval(plan_context)[0] >= n_probes)
-        ):
-            return EventStatus.ReachedTermination(probing.diagram, "probe budget spent")
-        return EventStatus.Succeeded()
-
-    simulator.set_monitor(monitor)
     limit = time_limit or n_probes * (probing.config.time_limit_s + 2.0)
     simulator.Initialize()
     t1 = time.perf_counter()

@@ -30,9 +30,10 @@ class StaticProbe:
             and the tissue and returns (robot model instance, tissue) - e.g.
             ``models.scenarios.populate_world`` bound to a scenario.
         probe_radius: The ball's radius, m.
+        meshcat: A Meshcat to draw posed probes on (``show``), or None.
     """
 
-    def __init__(self, build, probe_radius):
+    def __init__(self, build, probe_radius, meshcat=None):
         builder = DiagramBuilder()
         self.plant, self.scene_graph = AddMultibodyPlant(
             MultibodyPlantConfig(time_step=0.0, contact_model="hydroelastic_with_fallback"),
@@ -40,6 +41,12 @@ class StaticProbe:
         )
         self.robot, self.tissue = build(self.plant)
         self.plant.Finalize()
+        if meshcat is not None:
+            from diagrams.probing import AddVisualization
+
+            # Drawn only when asked (``show``): a period longer than any run.
+            AddVisualization(builder, self.plant, self.scene_graph, meshcat, 1e9)
+        self.meshcat = meshcat
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
         self.plant_context = self.plant.GetMyContextFromRoot(self.context)
@@ -54,6 +61,15 @@ class StaticProbe:
         self.plant.SetPositions(self.plant_context, self.robot, np.asarray(p_WB, dtype=float))
         results = self._results.Eval(self.plant_context)
         return tool_contact_wrench(results, self._tool_geometries, self._tool, p_WB)[1]
+
+    def show(self, p_WB, t):
+        """Draw the probe posed at ``p_WB`` with its contact, at time ``t``
+        (the frame's time in a Meshcat recording)."""
+        if self.meshcat is None:
+            return
+        self.force(p_WB)
+        self.context.SetTime(t)
+        self.diagram.ForcedPublish(self.context)
 
     def pressure_gradient(self, p_WS, n_W, depth=2e-3, geometry=None):
         """The tissue's pressure gradient along -n under a posed probe, Pa/m.

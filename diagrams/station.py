@@ -1,36 +1,116 @@
 """The palpation station: the probing world with the estimator choosing the targets.
 
-``MakePalpationStation(scenario)`` wires, in one DiagramBuilder, the plant and
-scene graph with the scenario's tissue, the force/torque and position
-sensors, the hybrid force controller, the probe sequencer, the
-PalpationEstimator (GP, strategy, CMU) and a probe-log writer. The
-simulation ends when the probe budget is spent (a monitor).
+``MakePalpationStation(scenario)`` wires, in one DiagramBuilder, the probing
+of the scenario's tissue, the PalpationEstimator (GP, strategy, CMU) and a
+probe-log writer. Two fidelities probe the same tissue with the same sensor:
+
+- ``dynamic`` (the reference): the plant and scene graph with the tissue, the
+  force/torque and position sensors, the hybrid force controller and the
+  probe sequencer, simulated step by step;
+- ``quasistatic`` (for fast sweeps): a ``QuasistaticProber`` that answers
+  each target by posed contact queries on the same tissue, one probe per
+  update event.
+
+The simulation ends when the probe budget is spent (a monitor).
 """
 
-from diagrams.probing import MakeProbingDiagram, run_probes
-from models.scenarios import organ_mesh
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from diagrams.probing import (
+    MakeProbingDiagram,
+    ProbeRecordLogger,
+    budget_monitor,
+    run_probes,
+    safe_height,
+)
+from diagrams.static_probe import StaticProbe
+from models.features import top_surface
+from models.scenarios import X_WC, organ_mesh
+from models.world import populate_world
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.registration import SurfaceModel
 from systems.estimator import PalpationEstimator
+from systems.quasistatic import QuasistaticProber
+from systems.sequencer import ProbingConfig
+
+FIDELITIES = ("dynamic", "quasistatic")
+
+# The quasistatic prober's simulated time per probe, and the estimator's
+# period (it must see every record: at least two updates per probe).
+QUASISTATIC_PERIOD_S = 0.05
+ESTIMATOR_PERIOD_S = 0.01
+
+
+@dataclass
+class PalpationStation:
+    """The built station and the handles a caller needs.
+
+    Attributes:
+        diagram: The Diagram.
+        fidelity: "dynamic" or "quasistatic".
+        scenario: The Scenario.
+        organ_C: The organ mesh in its CAD frame C (trimesh, m).
+        estimator: The PalpationEstimator.
+        logger: The ProbeRecordLogger (its ``records``, ``on_record``).
+        prober: The system that probes: the ProbeSequencer or the
+            QuasistaticProber.
+        probing: The dynamic fidelity's ProbingDiagram (None otherwise).
+        static_probe: The posed-query probe of the quasistatic fidelity
+            (None otherwise); ``scenario_ground_truth`` can reuse it.
+        meshcat: The Meshcat the diagram publishes to, or None.
+    """
+
+    diagram: object
+    fidelity: str
+    scenario: object
+    organ_C: object
+    estimator: PalpationEstimator
+    logger: ProbeRecordLogger
+    prober: object
+    probing: object = None
+    static_probe: object = None
+    meshcat: object = None
+    extra: dict = field(default_factory=dict)
 
 
 def MakePalpationStation(
-    scenario, strategy="ei", seed=0, log_path=None, meshcat=None, organ_C=None, config=None
+    scenario,
+    fidelity="dynamic",
+    strategy="ei",
+    seed=0,
+    log_path=None,
+    meshcat=None,
+    organ_C=None,
+    config=None,
+    publish_period=0.05,
 ):
     """Build the station for a scenario.
 
     Args:
         scenario: A ``Scenario``.
+        fidelity: "dynamic" or "quasistatic".
         strategy: The estimator's strategy name.
         seed: Seed of the strategy.
         log_path: The probe log, written as probes finish.
-        meshcat: Reserved for the recording (not wired yet).
+        meshcat: A Meshcat to draw the world on (the dynamic fidelity also
+            draws the contact forces and pressure), or None.
         organ_C: The organ mesh, if already made.
         config: A ``ProbingConfig`` (default: the paper's procedure).
+        publish_period: Meshcat's publish period in simulated time, s.
 
     Returns:
-        ProbingDiagram whose target system is the PalpationEstimator.
+        PalpationStation.
+
+    Raises:
+        ValueError: for an unknown fidelity.
     """
+    if fidelity not in FIDELITIES:
+        raise ValueError(f"unknown fidelity {fidelity!r}: use one of {', '.join(FIDELITIES)}")
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),
@@ -38,30 +118,136 @@ def MakePalpationStation(
         strategy=strategy,
         seed=seed,
         n_initial=scenario.n_initial,
+        period=ESTIMATOR_PERIOD_S,
+        probe_radius=scenario.probe.radius_m,
     )
-    return MakeProbingDiagram(
+    if fidelity == "dynamic":
+        probing = MakeProbingDiagram(
+            scenario,
+            estimator,
+            config=config,
+            log_path=log_path,
+            organ_C=mesh,
+            name="palpation_station",
+            meshcat=meshcat,
+            publish_period=publish_period,
+        )
+        return PalpationStation(
+            probing.diagram,
+            fidelity,
+            scenario,
+            mesh,
+            estimator,
+            probing.logger,
+            probing.sequencer,
+            probing=probing,
+            meshcat=meshcat,
+        )
+    return _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat)
+
+
+def _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat):
+    probe = StaticProbe(
+        lambda plant: populate_world(plant, scenario, mesh),
+        scenario.probe.radius_m,
+        meshcat=meshcat,
+    )
+    config = config or ProbingConfig()
+    h = scenario.plant_config.time_step
+    config = replace(
+        config,
+        safe_height_m=(
+            safe_height(scenario, mesh) if np.isnan(config.safe_height_m) else config.safe_height_m
+        ),
+        force_saturation_N=scenario.sensor.force_saturation_N,
+        force_noise_N=scenario.sensor.force_noise_N,
+        position_noise_m=scenario.sensor.position_noise_m,
+    )
+    mesh_W = mesh.copy().apply_transform(X_WC(scenario))
+    r = scenario.probe.radius_m
+
+    def start_height(x, y):
+        # Just above the organ's top under the target: the descent's free
+        # part is not worth posing millimetre by millimetre.
+        point, _ = top_surface(mesh_W, np.array([[x, y]]), missing="nan")
+        return point[0, 2] + r + 2e-3
+
+    builder = DiagramBuilder()
+    prober = builder.AddNamedSystem(
+        "prober",
+        QuasistaticProber(
+            probe,
+            config,
+            r,
+            period=QUASISTATIC_PERIOD_S,
+            sensor=scenario.sensor,
+            start_height=start_height,
+            sample_period=max(h, 2e-3),
+        ),
+    )
+    builder.AddNamedSystem("estimator", estimator)
+    logger = builder.AddNamedSystem("logger", ProbeRecordLogger(ESTIMATOR_PERIOD_S, log_path))
+    for sink in (estimator, logger):
+        for port in ("probe_record", "probes_done"):
+            builder.Connect(prober.GetOutputPort(port), sink.GetInputPort(port))
+    builder.Connect(estimator.GetOutputPort("target"), prober.GetInputPort("target"))
+    diagram = builder.Build()
+    diagram.set_name("palpation_station_quasistatic")
+    station = PalpationStation(
+        diagram,
+        "quasistatic",
         scenario,
+        mesh,
         estimator,
-        config=config,
-        log_path=log_path,
-        organ_C=mesh,
-        name="palpation_station",
+        logger,
+        prober,
+        static_probe=probe,
+        meshcat=meshcat,
     )
+    station.extra["config"] = config
+    return station
 
 
 def RunPalpation(station, n_probes, on_record=None):
     """Simulate the station until ``n_probes`` probes are done.
 
+    Args:
+        station: A PalpationStation.
+        n_probes: The probe budget.
+        on_record: Called with (record, context) as each probe is logged.
+
     Returns:
         (records, the estimator's final estimate dict, simulator).
     """
     station.logger.on_record = on_record
-    records, simulator = run_probes(station, n_probes)
-    estimator = station.extra["target_system"]
-    estimate = estimator.GetOutputPort("estimate").Eval(
-        estimator.GetMyContextFromRoot(simulator.get_context())
+    if station.fidelity == "dynamic":
+        records, simulator = run_probes(station.probing, n_probes)
+        station.extra.update(station.probing.extra)
+    else:
+        t0 = time.perf_counter()
+        simulator = Simulator(station.diagram)
+        context = simulator.get_mutable_context()
+        simulator.set_monitor(
+            budget_monitor(
+                station.diagram,
+                context,
+                station.prober,
+                station.logger,
+                station.estimator,
+                n_probes,
+            )
+        )
+        simulator.Initialize()
+        t1 = time.perf_counter()
+        simulator.AdvanceTo((n_probes + 2) * QUASISTATIC_PERIOD_S)
+        station.extra["setup_s"] = t1 - t0
+        station.extra["advance_s"] = time.perf_counter() - t1
+        station.logger.close()
+        records = list(station.logger.records)
+    estimate = station.estimator.GetOutputPort("estimate").Eval(
+        station.estimator.GetMyContextFromRoot(simulator.get_context())
     )
     return records, estimate, simulator
 
 
-__all__ = ["MakePalpationStation", "RunPalpation"]
+__all__ = ["FIDELITIES", "MakePalpationStation", "PalpationStation", "RunPalpation"]

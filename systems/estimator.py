@@ -4,7 +4,10 @@ On each new ``ProbeRecord`` (an event: the count of finished probes grew, seen
 by a periodic update, not a per-step recomputation) it fits the probe's
 stiffness, adds it to the GP, updates the CMU registration, and picks the
 next target: the initial design first, then the strategy (Ayvali et al.,
-Fig. 4). Everything it knows lives in its abstract state.
+Fig. 4). The planner chooses the next *contact* point; the target handed to
+the prober is where to aim the ball so that it touches there
+(``systems.estimation.aiming``). Everything it knows lives in its abstract
+state.
 
 Frames: W the world (= the robot frame R); C the organ's CAD frame; the
 registration estimates X_CR.
@@ -16,6 +19,7 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from systems.estimation.aiming import aim_for_contact
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import RegistrationError, cmu_register
@@ -32,13 +36,17 @@ class EstimatorState:
     without a new probe costs nothing.
     """
 
-    def __init__(self, planner, records=None, registration=None, target=None, seen=0):
+    def __init__(self, planner, target=None, desired=None):
         self._data = {
             "planner": planner,
-            "records": records or [],
-            "registration": registration,
+            "records": [],
+            "registration": None,
+            # The last registration attempt's error, if it failed.
+            "registration_error": None,
             "target": target,
-            "seen": seen,
+            # The contact points the planner chose, one per target.
+            "desired": [] if desired is None else [desired],
+            "seen": 0,
         }
         self._shared = False
 
@@ -75,12 +83,15 @@ class PalpationEstimator(LeafSystem):
         register_from: Usable probes before the first registration (the full
             multi-start CMU runs then, and again every ``reregister_every``;
             between, one refinement from the last estimate).
+        probe_radius: The ball's radius, m: targets are aimed so the ball
+            touches where the planner chose (0: aim at the chosen point).
 
     Ports (inputs):
         probe_record (abstract ProbeRecord), probes_done (1).
 
     Ports (outputs):
-        target (3): the next probe target (x, y, 0) in the robot frame.
+        target (3): the next probe target (x, y, 0) in the robot frame: where
+            to aim the ball.
         X_CR (16): the registration estimate, row-major 4x4 (identity before).
         probes_observed (1): probes the estimator has taken in.
         estimate (abstract dict): planner, records and registration.
@@ -97,9 +108,11 @@ class PalpationEstimator(LeafSystem):
         period=0.01,
         register_from=10,
         reregister_every=20,
+        probe_radius=0.0,
     ):
         super().__init__()
         self._surface = surface
+        self._r = probe_radius
         self._register_from = register_from
         self._reregister_every = reregister_every
         n_interior = max(0, n_initial - len(roi.vertices))
@@ -110,7 +123,7 @@ class PalpationEstimator(LeafSystem):
         self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self._state = self.DeclareAbstractState(
-            Value(EstimatorState(planner, target=np.r_[first, 0.0]))
+            Value(EstimatorState(planner, target=np.r_[first, 0.0], desired=first))
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Update)
         ticket = {self.abstract_state_ticket(self._state)}
@@ -164,21 +177,52 @@ class PalpationEstimator(LeafSystem):
             )
             if fit.valid and fit.slope_N_per_m > 0:
                 planner.observe(record.contact_point[:2], fit.slope_N_per_m)
-        data["registration"] = self._register(data)
-        data["target"] = np.r_[planner.next_target(), 0.0]
+        self._register(data)
+        desired = planner.next_target()
+        reg = data["registration"]
+        aim, _, _ = aim_for_contact(
+            desired,
+            self._r,
+            self._surface,
+            None if reg is None else reg.transform,
+            data["records"],
+        )
+        data["desired"].append(desired)
+        data["target"] = np.r_[aim, 0.0]
 
     def _register(self, data):
+        """The CMU on the usable probes so far; a failure keeps the last
+        estimate and its message is kept in ``registration_error``."""
         if self._surface is None:
-            return None
-        usable = [r for r in data["records"] if r.status in USABLE_STATUSES and r.n_samples]
+            return
+        usable = _distinct(
+            [r for r in data["records"] if r.status in USABLE_STATUSES and r.n_samples]
+        )
         n = len(usable)
         if n < self._register_from:
-            return data["registration"]
+            return
         previous = data["registration"]
         full = previous is None or (n - self._register_from) % self._reregister_every == 0
         try:
             if full:
-                return cmu_register(self._surface, usable)
-            return cmu_register(self._surface, usable, initial_guesses=[previous.transform])
-        except RegistrationError:
-            return previous
+                data["registration"] = cmu_register(self._surface, usable)
+            else:
+                data["registration"] = cmu_register(
+                    self._surface, usable, initial_guesses=[previous.transform]
+                )
+            data["registration_error"] = None
+        except RegistrationError as err:
+            data["registration_error"] = str(err)
+
+
+def _distinct(records):
+    """The records less exact repeats of an earlier one (a deterministic
+    simulation answers the same target twice with the same numbers; the CMU
+    takes such a copy for a data error)."""
+    kept, seen = [], set()
+    for r in records:
+        key = r.positions.tobytes() + r.forces.tobytes()
+        if key not in seen:
+            seen.add(key)
+            kept.append(r)
+    return kept

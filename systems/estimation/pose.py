@@ -88,3 +88,42 @@ def is_rigid(T, tol=1e-6):
         and np.linalg.det(R) > 0
         and np.allclose(T[3], [0, 0, 0, 1], atol=tol)
     )
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def rotation_exp(w):
+    """The rotation matrix of a rotation vector (axis times angle, rad): Rodrigues."""
+    w = np.asarray(w, dtype=float)
+    theta = float(np.linalg.norm(w))
+    K = _skew(w)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (np.sin(theta) / theta) * K + ((1 - np.cos(theta)) / theta**2) * K @ K
+
+
+def rotation_log(R):
+    """The rotation vector (axis times angle in [0, pi], rad) of a rotation matrix.
+
+    The inverse of ``rotation_exp``; scipy's ``Rotation.as_rotvec`` gives the
+    same, at about 30 times the cost for one matrix (it was a third of the
+    CMU's time).
+    """
+    R = np.asarray(R, dtype=float)
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    theta = float(np.arctan2(np.linalg.norm(v), c))  # well conditioned at 0 and pi
+    if theta < 1e-6:
+        return v  # sin(theta) ~ theta
+    if theta < np.pi - 1e-4:
+        return v * (theta / np.sin(theta))
+    # Near pi the skew part vanishes: the axis from the symmetric part,
+    # (R + R^T) / 2 = cos(theta) I + (1 - cos(theta)) a a^T.
+    B = (0.5 * (R + R.T) - c * np.eye(3)) / (1.0 - c)
+    k = int(np.argmax(np.diag(B)))
+    axis = B[:, k] / np.sqrt(B[k, k])
+    if np.dot(axis, v) < 0:
+        axis = -axis
+    return theta * axis / np.linalg.norm(axis)

@@ -117,13 +117,20 @@ class ProbeLogWriter:
     Args:
         path: The log file. Created with a header if it does not exist;
             appended to if it does (its header must match the schema).
+        append: If False, an existing non-empty log is an error (a new
+            session must not mix its probe ids into an old log, nor
+            overwrite it).
 
     Use as a context manager, or call ``close``.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, append=True):
         self.path = os.fspath(path)
         exists = os.path.exists(self.path) and os.path.getsize(self.path) > 0
+        if exists and not append:
+            raise ProbeLogError(
+                f"{self.path} already holds a probe log: move it away or write to a new file"
+            )
         if exists:
             with open(self.path, newline="") as f:
                 header = next(csv.reader(f), [])

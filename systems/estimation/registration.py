@@ -7,17 +7,20 @@ minimization against the deformation-corrected targets p_C - n_C F / c,
 from several initial guesses, keeping the best by residual.
 """
 
+import atexit
 import os
+import weakref
 from dataclasses import dataclass, field
 
 import igl
 import numpy as np
 import trimesh
-from scipy.spatial.transform import Rotation
 
 from systems.estimation.pose import (
     is_rigid,
     rotation_about_point,
+    rotation_exp,
+    rotation_log,
     rotation_x,
     rotation_y,
     rotation_z,
@@ -25,6 +28,18 @@ from systems.estimation.pose import (
 )
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
+
+# libigl's AABB trees held by live SurfaceModels. A model kept alive to the
+# end (inside a Drake diagram, say) would make nanobind report "leaked
+# instances" at exit: the trees are released before the interpreter stops.
+_LIVE_MODELS = weakref.WeakSet()
+
+
+@atexit.register
+def _release_trees():
+    for model in list(_LIVE_MODELS):
+        model._tree = model._ray_tree = None
+
 
 _TEN_DEGREES = np.radians(10.0)
 _FIFTEEN_DEGREES = np.radians(15.0)
@@ -90,6 +105,7 @@ class SurfaceModel:
         self._tree = igl.AABB()
         self._tree.init(V, F)
         self._ray_tree = None
+        _LIVE_MODELS.add(self)
 
     @classmethod
     def load(cls, path, scale=1.0):
@@ -172,6 +188,8 @@ class CompatibleSet:
     stiffness: float
     contact_point: np.ndarray
     normal: np.ndarray
+    # The fitted line's force at zero depth, N.
+    intercept: float = 0.0
 
 
 def collect_compatible_sets(records, radius=0.5e-3, max_angle=_TEN_DEGREES, min_samples=3):
@@ -237,6 +255,7 @@ def collect_compatible_sets(records, radius=0.5e-3, max_angle=_TEN_DEGREES, min_
                 points=np.vstack([r.positions for r, _ in g]),
                 forces=forces,
                 stiffness=fit.slope_N_per_m,
+                intercept=fit.intercept_N,
                 contact_point=np.mean([r.contact_point for r, _ in g], axis=0),
                 normal=normal / np.linalg.norm(normal),
             )
@@ -284,7 +303,8 @@ class RegistrationResult:
             the six pose parameters. Large means a weakly observable
             direction.
         seed_index: Which initial guess gave the best result.
-        seed_rms: (s,) final RMS from each initial guess, m.
+        seed_rms: (s,) final RMS from each initial guess (on the seed
+            subsample when there was one), m.
         sets: The compatible sets used.
         rejected: (probe_id, reason) of every probe left out.
     """
@@ -363,12 +383,12 @@ def cmu_step(surface, P, F, c, T):
 
 
 def _to_vector(T):
-    return np.concatenate([Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3]])
+    return np.concatenate([rotation_log(T[:3, :3]), T[:3, 3]])
 
 
 def _from_vector(x):
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+    T[:3, :3] = rotation_exp(x[:3])
     T[:3, 3] = x[3:]
     return T
 
@@ -456,6 +476,8 @@ def cmu_register(
     radius=0.5e-3,
     max_angle=_TEN_DEGREES,
     unobservable_ratio=1e-9,
+    seed_points=300,
+    deformation="affine",
 ):
     """Register probed points to a CAD surface with the CMU.
 
@@ -474,6 +496,19 @@ def cmu_register(
         unobservable_ratio: The smallest eigenvalue of the normal matrix
             below this fraction of the largest means a pose direction is
             not fixed by the surface: an error.
+        deformation: How deep each sample pressed the surface in, from its
+            set's line fit F = c d + b: "affine" (default), d = (F - b) / c;
+            or "linear", the paper's d = F / c. The paper's model assumes
+            the line passes through zero. A ball on elastic tissue is
+            stiffening (Hertz, F ~ d^1.5; hydroelastic, F ~ d^2), its
+            intercept is negative, and F / c then under-reads the depth by
+            0.4 to 1.1 mm over the paper's 3 mm probe (measured on the
+            silicone scenarios), which the registration absorbs as a pose
+            error of about 1 mm.
+        seed_points: With more points than this and several seeds, each
+            seed is refined on this many points spread evenly over the
+            probes (they choose the basin), and the best is then refined on
+            all of them: a multi-start costs the same at 30 probes or 300.
 
     Returns:
         RegistrationResult.
@@ -499,8 +534,13 @@ def cmu_register(
             f"{len(sets)} usable probes (need at least 3 to fix the 6 pose "
             f"parameters) out of {len(records)}" + (f". Left out: {reasons}" if reasons else "")
         )
+    if deformation not in ("affine", "linear"):
+        raise ValueError(f"deformation must be 'affine' or 'linear', not {deformation!r}")
     P = np.vstack([s.points for s in sets])
-    F = np.concatenate([s.forces for s in sets])
+    # F enters the CMU only as the depth F / c: the affine model's F - b.
+    F = np.concatenate(
+        [s.forces - (s.intercept if deformation == "affine" else 0.0) for s in sets]
+    )
     c = np.concatenate([np.full(len(s.forces), s.stiffness) for s in sets])
     point_set = np.concatenate([np.full(len(s.forces), i) for i, s in enumerate(sets)])
     if initial_guesses is None:
@@ -512,16 +552,25 @@ def cmu_register(
                 f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
                 "rotation, det +1, last row 0 0 0 1)"
             )
+    sub = np.arange(len(P))
+    if len(initial_guesses) > 1 and len(P) > seed_points:
+        sub = np.unique(np.linspace(0, len(P) - 1, seed_points).round().astype(int))
     best = None
     seed_rms = []
     for k, T in enumerate(initial_guesses):
         T, residuals, normals, it, converged = _refine(
-            surface, P, F, c, np.asarray(T, float), max_iterations, tolerance
+            surface, P[sub], F[sub], c[sub], np.asarray(T, float), max_iterations, tolerance
         )
         rms = float(np.sqrt(np.mean(residuals**2)))
         seed_rms.append(rms)
         if best is None or rms < best[1]:
             best = (T, rms, residuals, normals, it, converged, k)
+    if len(sub) < len(P):
+        T, residuals, normals, it, converged = _refine(
+            surface, P, F, c, best[0], max_iterations, tolerance
+        )
+        rms = float(np.sqrt(np.mean(residuals**2)))
+        best = (T, rms, residuals, normals, best[4] + it, converged, best[6])
     T, rms, residuals, normals, it, converged, k = best
     eigvals, eigvecs = observability(transform_points(T, P), normals)
     condition = eigvals[-1] / eigvals[0] if eigvals[0] > 0 else np.inf

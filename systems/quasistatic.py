@@ -1,0 +1,301 @@
+"""The quasistatic prober: the paper's probing procedure answered by posed contact queries.
+
+The fast fidelity of the palpation station. Where the ``ProbeSequencer``
+drives the simulated robot through the procedure, this system carries out
+the same four steps (Ayvali et al., Sec. IV) on a probe posed in the same
+tissue, at zero velocity, one probe per update event:
+
+1. "a 0.5 N contact under hybrid force/motion control": the ball descends
+   along z above the target until the normal force reaches 0.5 N (the
+   contact found by a bracketed root search on the posed force, as the
+   force loop would settle there);
+2. "the surface normal from the direction of the force": the mean of the
+   hold's sensor samples at that contact, n = f / |f|;
+3. "retreat and re-approach along the normal to the zero-force contact":
+   the point on the line through the contact along n where the normal
+   force falls to the touch threshold (with a noisy sensor, the guarded
+   re-approach is replayed sample by sample: the first 3-sample mean over
+   the threshold, 4 sigma of that mean, marks the touch);
+4. 10 steps of 0.3 mm along -n, each posed exactly (no servo deflection),
+   recording the measured position and force.
+
+The sensor is the scenario's: the same noise (seeded, in the context),
+bias, range, and the same fault rules (a NaN or saturated reading,
+the force limit) as the dynamic probe. What the posing leaves out is the
+dynamics: the controller's tracking error and the servo's shortfall
+against stiff tissue, friction during the press, the tissue's damping, the
+sensor's lag. ``analysis/fidelity.py`` measures what that changes.
+
+Frames: W the world (= the robot frame R); B the ball's centre.
+"""
+
+import copy
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, LeafSystem
+from scipy.optimize import brentq
+
+from systems.estimation.probe_log import ProbeRecord
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+class _ProberState:
+    """What the prober has done: the probe count, the last record, the noise generator."""
+
+    def __init__(self, seed):
+        self.done = 0
+        self.record = None
+        self.rng = np.random.default_rng(seed)
+
+    def __deepcopy__(self, memo):
+        other = _ProberState.__new__(_ProberState)
+        other.done = self.done
+        other.record = self.record  # a finished record is never changed
+        other.rng = copy.deepcopy(self.rng)
+        return other
+
+
+class QuasistaticProber(LeafSystem):
+    """One probe per update event, by posed contact queries.
+
+    Args:
+        probe: The posed tissue: an object whose ``force(p_WB)`` returns the
+            tissue's force on the ball (N, W) with its centre at p_WB - e.g.
+            ``diagrams.static_probe.StaticProbe`` of the scenario.
+        config: The ``ProbingConfig`` (the procedure, the force limit, the
+            sensor's range and noise, the safe height and floor).
+        probe_radius: The ball's radius, m.
+        period: Simulated time per probe (the update period), s.
+        sensor: The scenario's ``SensorConfig`` (bias and seed; noise and
+            range are taken from ``config``), or None.
+        start_height: Optional callable (x, y) -> z at which the descent may
+            start, m (e.g. the organ's top under the target plus the
+            radius and a margin); the safe height when it returns NaN.
+        sample_period: The sequencer's sampling period, s: the hold averages
+            ``hold_s / sample_period`` samples, and the noisy re-approach
+            advances ``touch_speed * sample_period`` per sample.
+
+    Ports (inputs):
+        target (3): the next target's (x, y, -) in W.
+
+    Ports (outputs):
+        probe_record (abstract): the last finished ProbeRecord (None before).
+        probes_done (1): how many probes have finished.
+    """
+
+    # Descent: coarse step of the search for the 0.5 N contact, m.
+    _DESCENT_STEP = 1e-3
+    # The contact and touch points are found to this, m.
+    _XTOL = 1e-7
+
+    def __init__(
+        self,
+        probe,
+        config,
+        probe_radius,
+        period=0.05,
+        sensor=None,
+        start_height=None,
+        sample_period=2e-3,
+    ):
+        super().__init__()
+        if not np.isfinite(config.safe_height_m):
+            raise ValueError(
+                "ProbingConfig.safe_height_m is not set: give the z (m, world) that clears "
+                "the organ (diagrams.probing.safe_height computes it)"
+            )
+        self._probe = probe
+        self._period = period
+        self._c = config
+        self._r = probe_radius
+        self._start_height = start_height
+        self._n_hold = max(1, int(round(config.hold_s / sample_period)))
+        self._touch_step = config.touch_speed_m_per_s * sample_period
+        # The sequencer's thresholds under noise (see ProbeSequencer).
+        self._touch = max(config.touch_force_N, 4 * config.force_noise_N / np.sqrt(3))
+        zero = np.zeros(3)
+        self._p_bias = zero if sensor is None else np.asarray(sensor.position_bias_m, float)
+        self._f_bias = zero if sensor is None else np.asarray(sensor.force_bias_N, float)
+        seed = 0 if sensor is None else sensor.seed
+        self._target = self.DeclareVectorInputPort("target", 3)
+        self._state = self.DeclareAbstractState(Value(_ProberState(seed)))
+        # The first probe at t = period: the estimator has published its first target.
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self.Update)
+        ticket = {self.abstract_state_ticket(self._state)}
+        self.DeclareAbstractOutputPort(
+            "probe_record",
+            lambda: Value(object()),
+            lambda context, out: out.set_value(self._read(context).record),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "probes_done",
+            BasicVector(1),
+            lambda context, out: out.SetFromVector([self._read(context).done]),
+            prerequisites_of_calc=ticket,
+        )
+
+    def _read(self, context):
+        return context.get_abstract_state(self._state).get_value()
+
+    def Update(self, context, state):
+        s = state.get_mutable_abstract_state(self._state).get_mutable_value()
+        target = np.asarray(self._target.Eval(context), dtype=float)
+        t = context.get_time()
+        s.record = self.probe(target, s.done, s.rng, t)
+        s.done += 1
+        show = getattr(self._probe, "show", None)
+        if show is not None and s.record.n_samples:
+            # For a recording: the probe above its contact, then at its deepest sample.
+            n = s.record.normal
+            show(s.record.contact_point + (self._r + 5e-3) * n, t - 0.5 * self._period)
+            show(s.record.positions[-1] + self._r * n, t)
+
+    # -- the procedure, on posed queries -------------------------------------
+
+    def _sense(self, rng, p, f):
+        """Measured position and force: bias, noise and the range, as the sensors."""
+        c = self._c
+        p_m = p + self._p_bias + c.position_noise_m * rng.standard_normal(3)
+        f_m = f + self._f_bias + c.force_noise_N * rng.standard_normal(3)
+        return p_m, np.clip(f_m, -c.force_saturation_N, c.force_saturation_N)
+
+    def _fault(self, f_m):
+        """The sequencer's sensor rules: NaN, saturation, then the force limit."""
+        c = self._c
+        if not np.all(np.isfinite(f_m)):
+            return "sensor_fault", "the force or position reading is NaN"
+        if np.any(np.abs(f_m) >= 0.999 * c.force_saturation_N):
+            return "sensor_fault", f"the force sensor saturated at {c.force_saturation_N:g} N"
+        if np.linalg.norm(f_m) > c.force_limit_N:
+            return "force_limit", f"|f| = {np.linalg.norm(f_m):.2f} N passed the limit"
+        return None
+
+    def probe(self, target, probe_id, rng, t=0.0):
+        """The four steps at one target; returns its ProbeRecord."""
+        c = self._c
+        nan3 = np.full(3, np.nan)
+
+        def record(status, note, normal=nan3, contact=nan3, positions=(), forces=()):
+            k = len(positions)
+            return ProbeRecord(
+                probe_id=probe_id,
+                status=status,
+                target=target,
+                contact_point=contact,
+                normal=normal,
+                positions=np.reshape(positions, (-1, 3)),
+                forces=np.reshape(forces, (-1, 3)),
+                times=t + c.settle_s * np.arange(1, k + 1),
+                probe_radius=self._r,
+                note=note,
+            )
+
+        force = self._probe.force
+        x, y = float(target[0]), float(target[1])
+
+        def f_up(z):
+            return float(force([x, y, z]) @ _UP)
+
+        # Step 1: the guarded descent along z, then the 0.5 N contact.
+        z_hi = c.safe_height_m
+        if self._start_height is not None:
+            z0 = float(self._start_height(x, y))
+            if np.isfinite(z0):
+                z_hi = min(z_hi, z0)
+        if not np.isfinite(f_up(z_hi)) or f_up(z_hi) >= c.contact_force_N:
+            z_hi = c.safe_height_m
+        z = z_hi
+        while True:
+            z_lo = z - self._DESCENT_STEP
+            value = f_up(z_lo)
+            if not np.isfinite(value):
+                return record("sensor_fault", "the force or position reading is NaN")
+            if value >= c.contact_force_N:
+                break
+            if z_lo < c.floor_m:
+                return record(
+                    "no_contact",
+                    f"no tissue down to the travel limit z = {c.floor_m * 1e3:.1f} mm",
+                )
+            z = z_lo
+        z_c = brentq(lambda zz: f_up(zz) - c.contact_force_N, z_lo, z, xtol=self._XTOL)
+        p_c = np.array([x, y, z_c])
+        # Step 2: the normal from the mean force of the hold.
+        f_true = force(p_c)
+        samples = [self._sense(rng, p_c, f_true)[1] for _ in range(self._n_hold)]
+        for f_m in samples:
+            fault = self._fault(f_m)
+            if fault:
+                return record(*fault)
+        mean = np.mean(samples, axis=0)
+        n = mean / np.linalg.norm(mean)
+
+        # Step 3: re-approach along n to the zero-force contact.
+        def f_n(u):  # the normal force with the ball u along +n from the 0.5 N contact
+            return float(force(p_c + u * n) @ n)
+
+        u_out = self._DESCENT_STEP
+        while f_n(u_out) > 0.5 * c.touch_force_N:
+            u_out += self._DESCENT_STEP
+            if u_out > 10e-3:
+                return record("no_contact", "no zero-force contact along the normal", normal=n)
+        u_touch = brentq(lambda u: f_n(u) - c.touch_force_N, 0.0, u_out, xtol=self._XTOL)
+        if c.force_noise_N > 0:
+            u_touch = self._noisy_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
+            if u_touch is None:
+                return record(
+                    "no_contact",
+                    "no touch re-approaching along the normal (the surface moved?)",
+                    normal=n,
+                )
+        touch_true = p_c + u_touch * n
+        touch = self._sense(rng, touch_true, np.zeros(3))[0]
+        contact = touch - self._r * n
+        # Step 4: 10 steps of 0.3 mm along -n, measured.
+        positions, forces = [], []
+        for k in range(1, c.n_steps + 1):
+            p = touch_true - k * c.step_m * n
+            p_m, f_m = self._sense(rng, p, force(p))
+            fault = self._fault(f_m)
+            if fault:
+                status, note = fault
+                if status == "force_limit":
+                    note += f" after {len(positions)} samples"
+                    return record(status, note, n, contact, positions, forces)
+                return record(status, note, n, contact)
+            positions.append(p_m - self._r * n)
+            forces.append(f_m)
+        return record("ok", "", n, contact, positions, forces)
+
+    def _noisy_touch(self, rng, f_n, bias, u_touch, u_out):
+        """The guarded re-approach with a noisy sensor, sample by sample.
+
+        The probe advances ``touch_speed * sample_period`` per sample from
+        free space; the touch is the first 3-sample mean of the noisy normal
+        force over the threshold (the sequencer's rule). The true force
+        between posed knots 0.1 mm apart is interpolated linearly.
+        """
+        c = self._c
+        knots = {}
+
+        def true_force(u):
+            k = np.floor(u / 1e-4)
+            a, b = k * 1e-4, (k + 1) * 1e-4
+            for key in (a, b):
+                if key not in knots:
+                    knots[key] = f_n(key) if key < u_out else 0.0
+            w = (u - a) / 1e-4
+            return (1 - w) * knots[a] + w * knots[b]
+
+        u = u_touch + 3 * self._touch_step
+        window = []
+        while u > -10e-3:
+            sample = true_force(u) + bias + c.force_noise_N * rng.standard_normal()
+            window = (window + [sample])[-3:]
+            if len(window) == 3 and np.mean(window) > self._touch:
+                return u
+            u -= self._touch_step
+        return None
