@@ -3,5 +3,6 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 scripts/ensure-venv.sh
+scripts/ensure-chromium.sh
 .venv/bin/ruff check .
 .venv/bin/python -m pytest "$@"

@@ -108,3 +108,45 @@ def save_map(
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def save_registration_view(path, mesh_C, points_R, X_before, X_after, title="", margin=8e-3):
+    """The paper's Fig. 5a: probed points against the CAD surface, before and after.
+
+    Args:
+        path: The PNG to write.
+        mesh_C: The CAD organ surface (trimesh, m).
+        points_R: (n, 3) probed surface points in the robot frame, m.
+        X_before: 4x4 initial guess X_CR (the paper's: identity).
+        X_after: 4x4 registration X_CR.
+        title: The figure's title.
+        margin: How far beyond the points the surface is drawn, m.
+    """
+    from systems.estimation.pose import transform_points
+
+    before = transform_points(X_before, points_R)
+    after = transform_points(X_after, points_R)
+    both = np.vstack([before, after])
+    lo, hi = both.min(axis=0) - margin, both.max(axis=0) + margin
+    centres = mesh_C.triangles_center
+    keep = np.all((centres >= lo) & (centres <= hi), axis=1) & (mesh_C.face_normals[:, 2] > 0)
+    fig = plt.figure(figsize=(6.5, 5), dpi=120)
+    ax = fig.add_subplot(projection="3d")
+    V = mesh_C.vertices / MM
+    ax.plot_trisurf(
+        V[:, 0], V[:, 1], V[:, 2], triangles=mesh_C.faces[keep], color="0.8", alpha=0.35, lw=0
+    )
+    for pts, colour, label in ((before, "tab:red", "before"), (after, "tab:blue", "after")):
+        p = pts / MM
+        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=5, c=colour, label=label, depthshade=False)
+    ax.set_xlabel("x (mm, CAD frame)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
+    ax.view_init(elev=25, azim=-60)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -121,7 +121,7 @@ def AddVisualization(builder, plant, scene_graph, meshcat, publish_period):
         builder,
         plant,
         meshcat,
-        ContactVisualizerParams(publish_period=publish_period, newtons_per_meter=20.0),
+        ContactVisualizerParams(publish_period=publish_period, newtons_per_meter=100.0),
     )
 
 
@@ -255,6 +255,7 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
     t0 = time.perf_counter()
     simulator = Simulator(probing.diagram)
     context = simulator.get_mutable_context()
+    probing.extra["root_context"] = context
     probing.diagram.GetInputPort("robot_feedforward").FixValue(
         context, probing.extra["gravity_feedforward"]
     )

@@ -142,6 +142,7 @@ def MakePalpationStation(
             probing.sequencer,
             probing=probing,
             meshcat=meshcat,
+            extra=probing.extra,  # one dict: run_probes writes its timings there
         )
     return _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat)
 
@@ -214,19 +215,25 @@ def RunPalpation(station, n_probes, on_record=None):
     Args:
         station: A PalpationStation.
         n_probes: The probe budget.
-        on_record: Called with (record, context) as each probe is logged.
+        on_record: Called with (record, the simulator's root context) as
+            each probe is logged.
 
     Returns:
         (records, the estimator's final estimate dict, simulator).
     """
-    station.logger.on_record = on_record
+    if on_record is None:
+        station.logger.on_record = None
+    else:
+        station.logger.on_record = lambda record, _: on_record(
+            record, station.extra["root_context"]
+        )
     if station.fidelity == "dynamic":
         records, simulator = run_probes(station.probing, n_probes)
-        station.extra.update(station.probing.extra)
     else:
         t0 = time.perf_counter()
         simulator = Simulator(station.diagram)
         context = simulator.get_mutable_context()
+        station.extra["root_context"] = context
         simulator.set_monitor(
             budget_monitor(
                 station.diagram,

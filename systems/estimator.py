@@ -14,6 +14,7 @@ registration estimates X_CR.
 """
 
 import copy
+import time
 
 import numpy as np
 from pydrake.common.value import Value
@@ -46,6 +47,8 @@ class EstimatorState:
             "target": target,
             # The contact points the planner chose, one per target.
             "desired": [] if desired is None else [desired],
+            # Wall time of each probe's update (fit, GP, CMU, next target), s.
+            "latency_s": [],
             "seen": 0,
         }
         self._shared = False
@@ -166,6 +169,7 @@ class PalpationEstimator(LeafSystem):
                 f"{done - holder.read()['seen']} probes finished between two estimator "
                 "updates and only the last record is on the port: lower the estimator's period"
             )
+        t0 = time.perf_counter()
         data = holder.write()
         record = self._record.Eval(context)
         data["records"].append(record)
@@ -189,6 +193,7 @@ class PalpationEstimator(LeafSystem):
         )
         data["desired"].append(desired)
         data["target"] = np.r_[aim, 0.0]
+        data["latency_s"].append(time.perf_counter() - t0)
 
     def _register(self, data):
         """The CMU on the usable probes so far; a failure keeps the last

@@ -20,9 +20,12 @@ def test_every_scenario_smoke_runs_through_the_station(name, tmp_path):
     records, estimate, _ = RunPalpation(station, 3, on_record=lambda r, c: seen.append(r))
     assert [r.probe_id for r in records] == [0, 1, 2] and len(seen) == 3
     assert all(r.status in ("ok", "force_limit") for r in records), [r.note for r in records]
-    # The estimator took every probe in, and the targets were its initial design.
+    # The estimator took every probe in and chose its initial design (the
+    # ROI's corners, 40 mm apart: too far for one probe's normal to aim the
+    # next, so they are aimed straight down).
     assert len(estimate["records"]) == 3
     design = estimate["planner"].initial[:3]
+    np.testing.assert_allclose(estimate["desired"][:3], design, atol=1e-12)
     np.testing.assert_allclose([r.target[:2] for r in records], design, atol=1e-12)
     assert [r.probe_id for r in read_probe_log(log)] == [0, 1, 2]  # written as it went
 
@@ -42,3 +45,65 @@ def test_palpate_run_writes_its_outputs_and_names_bad_scenarios(tmp_path, capsys
     assert "unknown scenario 'no_such_organ'" in err and "silicone_artery" in err
     assert main(["scenarios"]) == 0
     assert "liver_inclusion" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_every_scenario_smoke_runs_in_the_quasistatic_fidelity(name, tmp_path):
+    s = LoadScenario(name)
+    station = MakePalpationStation(s, fidelity="quasistatic", seed=2, log_path=tmp_path / "p.csv")
+    records, estimate, _ = RunPalpation(station, 4)
+    assert [r.probe_id for r in records] == [0, 1, 2, 3]
+    assert all(r.status in ("ok", "force_limit") for r in records), [r.note for r in records]
+    assert len(estimate["records"]) == 4 and len(read_probe_log(tmp_path / "p.csv")) == 4
+
+
+def test_quasistatic_silicone_artery_with_the_paper_budget_registers_and_finds_the_artery(
+    tmp_path,
+):
+    out = tmp_path / "run"
+    assert main(["run", "silicone_artery", "--fidelity", "quasistatic", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["probes"] == 119 and summary["registration_error"] is None
+    assert summary["registration_rms_mm"] <= 1.0
+    assert summary["map"]["iou"] >= 0.5
+    # Aimed by the registered CAD normal, the ball touches where EI chose.
+    assert summary["aiming_miss_mm"]["median"] < 1.0
+    assert (out / "registration.png").stat().st_size > 20_000
+
+
+def test_the_estimator_state_is_reproducible_from_the_seed(tmp_path):
+    s = LoadScenario("multimodal_noisy")  # the sensor noise is seeded too
+    runs = []
+    for seed in (4, 4, 5):
+        station = MakePalpationStation(s, fidelity="quasistatic", seed=seed)
+        records, estimate, _ = RunPalpation(station, 24)
+        runs.append((records, estimate))
+    (ra, ea), (rb, eb), (rc, ec) = runs
+    for a, b in zip(ra, rb, strict=True):
+        np.testing.assert_array_equal(a.forces, b.forces)
+        np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(ea["registration"].transform, eb["registration"].transform)
+    np.testing.assert_array_equal(ea["planner"].gp.y_train_, eb["planner"].gp.y_train_)
+    # Another seed: another choice after the initial design.
+    assert not np.array_equal(ea["desired"][20:], ec["desired"][20:])
+
+
+def test_the_meshcat_recording_loads_in_headless_chromium_and_shows_the_scene(tmp_path):
+    from matplotlib.image import imread
+
+    from diagrams.recording import find_chromium, screenshot
+
+    if find_chromium() is None:
+        pytest.skip("no chromium: ./run-tests.sh installs Debian's chromium")
+    out = tmp_path / "run"
+    html = tmp_path / "recording.html"
+    args = ["run", "silicone_artery", "--fidelity", "quasistatic", "--probes", "12"]
+    assert main([*args, "--out", str(out), "--meshcat-html", str(html)]) == 0
+    text = html.read_text()
+    assert "<html" in text and len(text) > 1_000_000  # self-contained: the viewer inlined
+    image = imread(screenshot(html, tmp_path / "shot.png"))[..., :3]
+    # Not blank: the background is a gray gradient; the organ (skin tone or
+    # gray where unmapped), the probe and the map's colours are not.
+    saturation = image.max(axis=2) - image.min(axis=2)
+    assert (saturation > 0.15).mean() > 0.005, "no coloured pixels: the scene did not draw"
+    assert len(np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)) > 500

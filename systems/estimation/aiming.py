@@ -11,7 +11,8 @@ every probe aimed at it misses by the same 3 mm, and probes it again.
 
 The normal n(c) comes from the registered CAD model when there is a
 registration (a vertical ray onto the mesh placed by X_CR^-1), else from the
-nearest probe's measured normal, else it is taken vertical (aim = c).
+measured normal of a probe within ``near`` of c, else it is taken vertical
+(aim = c).
 """
 
 import numpy as np
@@ -23,7 +24,7 @@ from systems.estimation.probe_log import USABLE_STATUSES
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
-def surface_normal_at(xy, surface=None, X_CR=None, records=()):
+def surface_normal_at(xy, surface=None, X_CR=None, records=(), near=5e-3):
     """The outward normal (robot frame) of the surface under (x, y), and its source.
 
     Args:
@@ -31,6 +32,8 @@ def surface_normal_at(xy, surface=None, X_CR=None, records=()):
         surface: The CAD ``SurfaceModel`` (frame C), or None.
         X_CR: 4x4 registration (robot frame R into C), or None.
         records: ProbeRecords so far (their measured normals).
+        near: How far a probe's normal may be used from, m (the organ
+            turns by tens of degrees over the initial design's spacing).
 
     Returns:
         (n (3,), source) with source "cad", "probe" or "vertical".
@@ -55,7 +58,8 @@ def surface_normal_at(xy, surface=None, X_CR=None, records=()):
     ]
     if usable:
         d = [np.linalg.norm(r.contact_point[:2] - xy) for r in usable]
-        return usable[int(np.argmin(d))].normal, "probe"
+        if min(d) <= near:
+            return usable[int(np.argmin(d))].normal, "probe"
     return np.array([0.0, 0.0, 1.0]), "vertical"
 
 

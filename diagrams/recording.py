@@ -1,0 +1,180 @@
+"""Meshcat drawings of a palpation session: the stiffness map on the registered CAD
+organ, the probed points, and the self-contained HTML recording.
+
+Paths under ``/palpation`` in the Meshcat scene tree. The world drawing (the
+robot, the tissue, the contact forces) comes from the station's
+MeshcatVisualizer and ContactVisualizer.
+"""
+
+import numpy as np
+import trimesh
+from matplotlib import colormaps
+from pydrake.geometry import Rgba, Sphere
+from pydrake.math import RigidTransform
+
+from systems.estimation.pose import invert
+
+MAP_PATH = "/palpation/stiffness_map"
+# The organ's own drawing (MeshcatVisualizer's path for the world-fixed
+# visual "organ_visual"): hidden when the map is shown on the same surface.
+ORGAN_VISUAL_PATH = "/drake/visualizer/organ_visual"
+PROBES_PATH = "/palpation/probes"
+_GRAY = np.array([0.75, 0.72, 0.70])
+
+
+def stiffness_colours(values, vmin, vmax, cmap="viridis"):
+    """(n, 3) RGB of stiffness values on a colormap, NaN gray."""
+    values = np.asarray(values, dtype=float)
+    t = np.clip((values - vmin) / max(vmax - vmin, 1e-12), 0.0, 1.0)
+    rgb = colormaps[cmap](np.nan_to_num(t))[:, :3]
+    rgb[~np.isfinite(values)] = _GRAY
+    return rgb
+
+
+def organ_map_mesh(mesh_C, X_CR, roi, predict, vmin, vmax, max_edge=1e-3):
+    """The CAD organ placed in the robot frame by a registration, coloured by a map.
+
+    Args:
+        mesh_C: The organ surface in its CAD frame (trimesh, m).
+        X_CR: 4x4 registration (robot frame R into C).
+        roi: The RegionOfInterest (x-y, robot frame).
+        predict: Callable (m, 2) x-y -> (m,) stiffness, N/m (the GP mean).
+        vmin, vmax: The colour scale, N/m.
+        max_edge: Edges are split to at most this length so the colours
+            resolve the map, m.
+
+    Returns:
+        (V (n, 3) in R, F (m, 3), colours (n, 3)): upward-facing vertices
+        over the ROI carry the map's colour, the rest is gray.
+    """
+    V, F = trimesh.remesh.subdivide_to_size(mesh_C.vertices, mesh_C.faces, max_edge)
+    mesh_R = trimesh.Trimesh(V, F, process=False).apply_transform(invert(X_CR))
+    V_R = np.asarray(mesh_R.vertices)
+    up = mesh_R.vertex_normals[:, 2] > 0.2
+    values = np.full(len(V_R), np.nan)
+    on_map = up & roi.contains(V_R[:, :2])
+    if on_map.any():
+        values[on_map] = predict(V_R[on_map, :2])
+    return V_R, np.asarray(F), stiffness_colours(values, vmin, vmax)
+
+
+def draw_stiffness_map(meshcat, V, F, colours, path=MAP_PATH):
+    """A per-vertex coloured triangle mesh in Meshcat."""
+    meshcat.SetTriangleColorMesh(
+        path,
+        np.ascontiguousarray(V.T, dtype=float),
+        np.ascontiguousarray(F.T, dtype=np.int32),
+        np.ascontiguousarray(colours.T, dtype=float),
+    )
+
+
+def draw_probes(meshcat, points, values, vmin, vmax, radius=0.5e-3, path=PROBES_PATH):
+    """Each probed contact point as a small sphere coloured by its stiffness."""
+    meshcat.Delete(path)
+    for k, (p, rgb) in enumerate(zip(points, stiffness_colours(values, vmin, vmax), strict=True)):
+        meshcat.SetObject(f"{path}/{k}", Sphere(radius), Rgba(*rgb, 1.0))
+        meshcat.SetTransform(f"{path}/{k}", RigidTransform(np.asarray(p, dtype=float)))
+
+
+def look_at_organ(meshcat, target, distance=0.17):
+    """Point Meshcat's camera at ``target`` (the organ's centre, W) from
+    ``distance`` away, above and in front (the organ is 0.1 m across; the
+    default camera stands metres away)."""
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
+    target = np.asarray(target, dtype=float)
+    direction = np.array([0.4, -0.55, 0.75])
+    meshcat.SetCameraPose(target + distance * direction / np.linalg.norm(direction), target)
+
+
+def finish_recording(
+    meshcat, html_path, t_end, reveal=(MAP_PATH, PROBES_PATH), hide=(ORGAN_VISUAL_PATH,)
+):
+    """Stop the recording, show ``reveal`` from ``t_end`` on (hidden before)
+    and ``hide`` until then, and write the self-contained HTML. The
+    recording plays once on opening and stays on its last frame: the map on
+    the registered organ.
+
+    Returns:
+        The HTML's size, bytes.
+    """
+    for path in reveal:
+        meshcat.SetProperty(path, "visible", False, time_in_recording=0.0)
+        meshcat.SetProperty(path, "visible", True, time_in_recording=t_end)
+    for path in hide:
+        if meshcat.HasPath(path):
+            meshcat.SetProperty(path, "visible", True, time_in_recording=0.0)
+            meshcat.SetProperty(path, "visible", False, time_in_recording=t_end)
+    meshcat.StopRecording()
+    recording = meshcat.get_mutable_recording()
+    recording.set_loop_mode(type(recording).LoopMode.kLoopOnce)
+    recording.set_clamp_when_finished(True)
+    meshcat.PublishRecording()
+    html = meshcat.StaticHtml()
+    with open(html_path, "w") as f:
+        f.write(html)
+    return len(html.encode())
+
+
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+
+
+def find_chromium():
+    """The Chromium binary: $PALPATION_CHROMIUM, else chromium on the path, else None."""
+    import os
+    import shutil
+
+    return os.environ.get("PALPATION_CHROMIUM") or shutil.which("chromium")
+
+
+def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=None):
+    """A headless Chromium screenshot of a recording, after ``wait_ms`` of the
+    page's (virtual) time: long enough for a short recording to play to its
+    end.
+
+    Raises:
+        FileNotFoundError: no Chromium (install Debian's ``chromium``).
+        RuntimeError: Chromium wrote no screenshot (with its output).
+    """
+    import os
+    import subprocess
+    import tempfile
+
+    chromium = chromium or find_chromium()
+    if not chromium:
+        raise FileNotFoundError(
+            "no chromium on the path: install Debian's chromium (apt-get install chromium) "
+            "or set PALPATION_CHROMIUM to a Chromium binary"
+        )
+    png_path = os.path.abspath(png_path)
+    if os.path.exists(png_path):
+        os.remove(png_path)
+    with tempfile.TemporaryDirectory() as profile:
+        result = subprocess.run(
+            [
+                chromium,
+                *CHROMIUM_FLAGS,
+                f"--user-data-dir={profile}",
+                f"--window-size={size[0]},{size[1]}",
+                f"--virtual-time-budget={int(wait_ms)}",
+                f"--screenshot={png_path}",
+                "file://" + os.path.abspath(html_path),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+    if not os.path.exists(png_path):
+        raise RuntimeError(f"chromium wrote no screenshot: {result.stderr[-2000:]}")
+    return png_path
