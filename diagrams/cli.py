@@ -64,7 +64,7 @@ def cmd_register(args):
         g = np.asarray(args.initial_guess, dtype=float)
         guess = pose_from_parameters(np.concatenate([g[:3] * MM, np.radians(g[3:])]))
     t0 = time.perf_counter()
-    result = cmu_register(surface, records, initial_guess=guess)
+    result = cmu_register(surface, records, initial_guess=guess, deformation=args.deformation)
     out = _register_result_json(result, args.mesh, args.probes)
     out["wall_time_s"] = time.perf_counter() - t0
     _write_json(args.out, out)
@@ -598,6 +598,13 @@ def make_parser():
         type=float,
         metavar="V",
         help="x y z (mm) theta_x theta_y theta_z (deg); default identity",
+    )
+    reg.add_argument(
+        "--deformation",
+        choices=["affine", "linear"],
+        default="affine",
+        help="depth of each sample from its set's line fit F = c d + b: (F - b) / c "
+        "(affine, default) or the paper's F / c (linear)",
     )
     reg.set_defaults(func=cmd_register)
 

@@ -19,11 +19,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from diagrams.probing import (
     MakeProbingDiagram,
     ProbeRecordLogger,
+    TargetList,
     budget_monitor,
     run_probes,
     safe_height,
@@ -109,8 +110,6 @@ def MakePalpationStation(
     Raises:
         ValueError: for an unknown fidelity.
     """
-    if fidelity not in FIDELITIES:
-        raise ValueError(f"unknown fidelity {fidelity!r}: use one of {', '.join(FIDELITIES)}")
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),
@@ -121,10 +120,43 @@ def MakePalpationStation(
         period=ESTIMATOR_PERIOD_S,
         probe_radius=scenario.probe.radius_m,
     )
+    return MakeProbingStation(
+        scenario, estimator, fidelity, log_path, meshcat, mesh, config, publish_period
+    )
+
+
+def MakeProbingStation(
+    scenario,
+    targets,
+    fidelity="dynamic",
+    log_path=None,
+    meshcat=None,
+    organ_C=None,
+    config=None,
+    publish_period=0.05,
+):
+    """The station's probing in either fidelity, with targets from a list or a system.
+
+    Args:
+        scenario: A ``Scenario``.
+        targets: (k, 2) targets (x, y) in the world, m (a fixed plan, e.g.
+            to compare the fidelities at the same points), or a target
+            system such as the PalpationEstimator (see
+            ``diagrams.probing.MakeProbingDiagram``).
+        fidelity, log_path, meshcat, organ_C, config, publish_period: As
+            for ``MakePalpationStation``.
+
+    Returns:
+        PalpationStation (its ``estimator`` is None for a target list).
+    """
+    if fidelity not in FIDELITIES:
+        raise ValueError(f"unknown fidelity {fidelity!r}: use one of {', '.join(FIDELITIES)}")
+    mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    estimator = targets if isinstance(targets, PalpationEstimator) else None
     if fidelity == "dynamic":
         probing = MakeProbingDiagram(
             scenario,
-            estimator,
+            targets,
             config=config,
             log_path=log_path,
             organ_C=mesh,
@@ -144,10 +176,10 @@ def MakePalpationStation(
             meshcat=meshcat,
             extra=probing.extra,  # one dict: run_probes writes its timings there
         )
-    return _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat)
+    return _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat)
 
 
-def _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat):
+def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat):
     probe = StaticProbe(
         lambda plant: populate_world(plant, scenario, mesh),
         scenario.probe.radius_m,
@@ -186,12 +218,17 @@ def _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat):
             sample_period=max(h, 2e-3),
         ),
     )
-    builder.AddNamedSystem("estimator", estimator)
+    if isinstance(targets, LeafSystem):
+        plan = builder.AddNamedSystem("estimator", targets)
+    else:
+        plan = builder.AddNamedSystem("targets", TargetList(targets))
     logger = builder.AddNamedSystem("logger", ProbeRecordLogger(ESTIMATOR_PERIOD_S, log_path))
-    for sink in (estimator, logger):
-        for port in ("probe_record", "probes_done"):
-            builder.Connect(prober.GetOutputPort(port), sink.GetInputPort(port))
-    builder.Connect(estimator.GetOutputPort("target"), prober.GetInputPort("target"))
+    builder.Connect(prober.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
+    if plan.HasInputPort("probe_record"):
+        builder.Connect(prober.GetOutputPort("probe_record"), plan.GetInputPort("probe_record"))
+    for port in ("probe_record", "probes_done"):
+        builder.Connect(prober.GetOutputPort(port), logger.GetInputPort(port))
+    builder.Connect(plan.GetOutputPort("target"), prober.GetInputPort("target"))
     diagram = builder.Build()
     diagram.set_name("palpation_station_quasistatic")
     station = PalpationStation(
@@ -206,6 +243,7 @@ def _make_quasistatic(scenario, mesh, estimator, config, log_path, meshcat):
         meshcat=meshcat,
     )
     station.extra["config"] = config
+    station.extra["target_system"] = plan
     return station
 
 
@@ -219,7 +257,8 @@ def RunPalpation(station, n_probes, on_record=None):
             each probe is logged.
 
     Returns:
-        (records, the estimator's final estimate dict, simulator).
+        (records, the estimator's final estimate dict (None without an
+        estimator), simulator).
     """
     if on_record is None:
         station.logger.on_record = None
@@ -240,7 +279,7 @@ def RunPalpation(station, n_probes, on_record=None):
                 context,
                 station.prober,
                 station.logger,
-                station.estimator,
+                station.extra["target_system"],
                 n_probes,
             )
         )
@@ -251,10 +290,18 @@ def RunPalpation(station, n_probes, on_record=None):
         station.extra["advance_s"] = time.perf_counter() - t1
         station.logger.close()
         records = list(station.logger.records)
-    estimate = station.estimator.GetOutputPort("estimate").Eval(
-        station.estimator.GetMyContextFromRoot(simulator.get_context())
-    )
+    estimate = None
+    if station.estimator is not None:
+        estimate = station.estimator.GetOutputPort("estimate").Eval(
+            station.estimator.GetMyContextFromRoot(simulator.get_context())
+        )
     return records, estimate, simulator
 
 
-__all__ = ["FIDELITIES", "MakePalpationStation", "PalpationStation", "RunPalpation"]
+__all__ = [
+    "FIDELITIES",
+    "MakePalpationStation",
+    "MakeProbingStation",
+    "PalpationStation",
+    "RunPalpation",
+]

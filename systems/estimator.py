@@ -88,6 +88,11 @@ class PalpationEstimator(LeafSystem):
             between, one refinement from the last estimate).
         probe_radius: The ball's radius, m: targets are aimed so the ball
             touches where the planner chose (0: aim at the chosen point).
+        deformation: The CMU's depth model, "affine" or the paper's
+            "linear" (see ``cmu_register``).
+        tried_radius, failed_radius: After a probe, the strategy no longer
+            proposes points within these of where it was aimed to touch
+            (usable probe, failed probe), m (``ProbePlanner.mark_tried``).
 
     Ports (inputs):
         probe_record (abstract ProbeRecord), probes_done (1).
@@ -112,8 +117,14 @@ class PalpationEstimator(LeafSystem):
         register_from=10,
         reregister_every=20,
         probe_radius=0.0,
+        deformation="affine",
+        tried_radius=1e-3,
+        failed_radius=3e-3,
     ):
         super().__init__()
+        self._deformation = deformation
+        self._tried_radius = tried_radius
+        self._failed_radius = failed_radius
         self._surface = surface
         self._r = probe_radius
         self._register_from = register_from
@@ -175,6 +186,12 @@ class PalpationEstimator(LeafSystem):
         data["records"].append(record)
         data["seen"] = done
         planner = data["planner"]
+        # The point this probe was aimed to touch is not proposed again: nor,
+        # after a failed probe, its neighbourhood.
+        usable = record.status in USABLE_STATUSES and record.n_samples > 0
+        planner.mark_tried(
+            data["desired"][done - 1], self._tried_radius if usable else self._failed_radius
+        )
         if record.status in USABLE_STATUSES:
             fit = fit_probe_stiffness(
                 record.positions, record.forces, record.contact_point, record.normal
@@ -210,10 +227,15 @@ class PalpationEstimator(LeafSystem):
         full = previous is None or (n - self._register_from) % self._reregister_every == 0
         try:
             if full:
-                data["registration"] = cmu_register(self._surface, usable)
+                data["registration"] = cmu_register(
+                    self._surface, usable, deformation=self._deformation
+                )
             else:
                 data["registration"] = cmu_register(
-                    self._surface, usable, initial_guesses=[previous.transform]
+                    self._surface,
+                    usable,
+                    initial_guesses=[previous.transform],
+                    deformation=self._deformation,
                 )
             data["registration_error"] = None
         except RegistrationError as err:

@@ -35,6 +35,21 @@ class ProbePlanner:
         self.initial = roi.initial_design(n_interior=n_interior)
         self.rng = np.random.default_rng(seed)
         self.n_proposed = 0
+        # Candidates the strategy may still choose (see ``mark_tried``).
+        self.untried = np.ones(len(self.candidates), dtype=bool)
+
+    def mark_tried(self, xy, radius):
+        """Take the candidates within ``radius`` of (x, y) out of the strategy's choice.
+
+        A robot does not probe one spot twice: where a probe aimed at a
+        point touched beside it (a ball on a slope, an imperfect aim), the
+        GP learns at the contact and the point itself keeps its variance,
+        so EI would keep proposing it; where a probe failed (no contact),
+        the GP learns nothing there at all. Both loops are broken by
+        marking the point tried.
+        """
+        d = np.linalg.norm(self.candidates - np.asarray(xy, dtype=float)[:2], axis=1)
+        self.untried &= d > radius
 
     @property
     def n_placed(self):
@@ -57,8 +72,11 @@ class ProbePlanner:
         else:
             mean, std = self.gp.predict_grid(return_std=True)
             pool = np.arange(len(self.candidates))
-            if available is not None and not self.strategy.fixed_plan:
-                pool = np.flatnonzero(available)
+            if not self.strategy.fixed_plan:
+                mask = self.untried if available is None else self.untried & available
+                if not mask.any():  # every candidate tried: let the strategy repeat
+                    mask = np.ones(len(self.candidates), bool) if available is None else available
+                pool = np.flatnonzero(mask)
                 if pool.size == 0:
                     raise ValueError("no candidate is available")
             i = self.strategy.propose(
