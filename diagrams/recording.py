@@ -138,10 +138,17 @@ def find_chromium():
     return os.environ.get("PALPATION_CHROMIUM") or shutil.which("chromium")
 
 
-def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=None):
+# Injected by ``screenshot(at_end=True)``: pause the recording and jump to its end.
+_SEEK_END = (
+    "<script>window.addEventListener('load', () => setTimeout(() => {"
+    " viewer.animator.pause(); viewer.animator.seek(viewer.animator.duration); }, 100));</script>"
+)
+
+
+def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=None, at_end=False):
     """A headless Chromium screenshot of a recording, after ``wait_ms`` of the
-    page's (virtual) time: long enough for a short recording to play to its
-    end.
+    page's (virtual) time, or (``at_end``) of its last frame: the page is
+    copied with a script that pauses the animation and seeks to its end.
 
     Raises:
         FileNotFoundError: no Chromium (install Debian's ``chromium``).
@@ -161,6 +168,13 @@ def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=Non
     if os.path.exists(png_path):
         os.remove(png_path)
     with tempfile.TemporaryDirectory() as profile:
+        page = os.path.abspath(html_path)
+        if at_end:
+            with open(html_path) as f:
+                html = f.read()
+            page = os.path.join(profile, "at_end.html")
+            with open(page, "w") as f:
+                f.write(html.replace("</body>", _SEEK_END + "</body>", 1))
         result = subprocess.run(
             [
                 chromium,
@@ -169,7 +183,7 @@ def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=Non
                 f"--window-size={size[0]},{size[1]}",
                 f"--virtual-time-budget={int(wait_ms)}",
                 f"--screenshot={png_path}",
-                "file://" + os.path.abspath(html_path),
+                "file://" + page,
             ],
             capture_output=True,
             text=True,

@@ -148,3 +148,25 @@ def test_a_mesh_that_is_not_a_mesh_is_refused(tmp_path):
         SurfaceModel.load(bad)
     with pytest.raises(RegistrationError, match="no CAD mesh"):
         SurfaceModel.load(tmp_path / "missing.obj")
+
+
+def test_a_stiffening_contact_biases_the_papers_depth_model_and_not_the_affine_one(phantom):
+    """F ~ d^2 (a ball on hydroelastic or Hertzian tissue): F / c reads the depth
+    short, the line's intercept corrects it."""
+    rng = np.random.default_rng(5)
+    roi = roi_over_apex(PAPER_X_CR)
+    records = simulate_probes(phantom, PAPER_X_CR, paper_targets(roi, 60), 500.0, rng=rng)
+    for r in records:
+        if r.status != "ok":
+            continue
+        depth = (r.contact_point - r.positions) @ r.normal  # the true indentation
+        r.forces = np.outer(500.0 * depth**2 / 3e-3, r.normal)  # same force at 3 mm
+    points = probed_points(records)
+    rms = {}
+    for model in ("linear", "affine"):
+        result = cmu_register(phantom, records, deformation=model)
+        rms[model] = registration_rms(result.transform, PAPER_X_CR, points)
+    assert rms["affine"] < 0.1e-3, rms
+    assert rms["linear"] > 3 * rms["affine"], rms
+    with pytest.raises(ValueError, match="'affine' or 'linear'"):
+        cmu_register(phantom, records, deformation="hertz")

@@ -97,13 +97,23 @@ def test_the_meshcat_recording_loads_in_headless_chromium_and_shows_the_scene(tm
         pytest.skip("no chromium: ./run-tests.sh installs Debian's chromium")
     out = tmp_path / "run"
     html = tmp_path / "recording.html"
-    args = ["run", "silicone_artery", "--fidelity", "quasistatic", "--probes", "12"]
+    args = ["run", "silicone_artery", "--fidelity", "quasistatic", "--probes", "25"]
     assert main([*args, "--out", str(out), "--meshcat-html", str(html)]) == 0
     text = html.read_text()
     assert "<html" in text and len(text) > 1_000_000  # self-contained: the viewer inlined
-    image = imread(screenshot(html, tmp_path / "shot.png"))[..., :3]
-    # Not blank: the background is a gray gradient; the organ (skin tone or
-    # gray where unmapped), the probe and the map's colours are not.
-    saturation = image.max(axis=2) - image.min(axis=2)
-    assert (saturation > 0.15).mean() > 0.005, "no coloured pixels: the scene did not draw"
-    assert len(np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)) > 500
+    # Opening: the robot and the organ (skin tone: red over blue) on the
+    # gray gradient. Last frame: the map (viridis: blue over green over red
+    # at the soft end) on the registered CAD organ, drawn gray off the ROI.
+    start = imread(screenshot(html, tmp_path / "start.png", wait_ms=300))[..., :3]
+    end = imread(screenshot(html, tmp_path / "end.png", wait_ms=2000, at_end=True))[..., :3]
+    for image in (start, end):
+        assert len(np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)) > 500
+
+    def map_pixels(image):
+        r, g, b = np.moveaxis(image, 2, 0)
+        return ((b > g + 0.1) & (b > r)).mean()
+
+    r, g, b = np.moveaxis(start, 2, 0)
+    assert (r > b + 0.1).mean() > 0.01, "no organ in the opening frame"
+    assert map_pixels(start) < 1e-4  # the map is not shown before the end
+    assert map_pixels(end) > 1e-3, "no stiffness map in the last frame"

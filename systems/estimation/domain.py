@@ -154,6 +154,10 @@ class RegionOfInterest:
             (k + n_interior, 2) positions, boundary first, m.
         """
         boundary = self.vertices.copy()
+        if n_interior is not None and n_interior < 0:
+            raise ValueError(f"n_interior must be at least 0, not {n_interior}")
+        if n_interior == 0:
+            return boundary
         if self.is_rectangle():
             n_interior = 15 if n_interior is None else n_interior
             interior = self._lattice(n_interior)
