@@ -51,13 +51,18 @@ class ProbingConfig:
     # Step 4: the depth steps along -n from the touch, m, and their number.
     step_m: float = 0.3e-3
     n_steps: int = 10
-    # Dwell at each step before its sample is taken, s.
-    settle_s: float = 0.02
+    # Dwell at each step before its sample is taken, s (also the press's
+    # settle time in the contact band). 10 ms against 20 ms: the same
+    # line-fit stiffness on every scenario (analysis/bench_probe_cycle.py),
+    # 0.1 s less a probe.
+    settle_s: float = 0.01
     # Free-space moves: the height they run at, m (in W; NaN: let the
     # probing diagram compute it from the organ under the ROI), and the speed
-    # of the guarded descent to the first contact, m/s.
+    # of the guarded descent to the first contact, m/s (the robot's limit:
+    # the 3-sample touch then overshoots by about 0.6 mm, which the press
+    # takes back; the contact point is found again on the re-approach).
     safe_height_m: float = float("nan")
-    descent_speed_m_per_s: float = 0.06
+    descent_speed_m_per_s: float = 0.1
     # The lowest z the descent may reach before the probe is no_contact, m.
     floor_m: float = -0.05
     # Faults: the largest force (N; the real silicone set hit its limit
