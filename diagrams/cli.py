@@ -358,209 +358,34 @@ def cmd_scenarios(args):
     return 0
 
 
-def _peak_memory_mb():
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-
-
 def cmd_run(args):
     """Simulate the palpation station on a named scenario."""
-    from diagrams.ground_truth import scenario_ground_truth
-    from diagrams.station import MakePalpationStation, RunPalpation
-    from models.scenarios import X_CR, LoadScenario, organ_mesh
-    from systems.estimation.metrics import map_metrics, registration_rms
-    from systems.estimation.pose import pose_parameters_mm_deg
+    from diagrams.session import run_session
 
-    scenario = LoadScenario(args.scenario)
-    n = args.probes if args.probes is not None else scenario.n_initial + scenario.n_probes
-    if n < 1:
-        print(f"palpate run: error: --probes must be at least 1, not {n}", file=sys.stderr)
-        return 2
-    os.makedirs(args.out, exist_ok=True)
-    log_path = os.path.join(args.out, "probes.csv")
-    if os.path.exists(log_path):
-        os.remove(log_path)  # a new run's outputs replace the last run's in --out
-    meshcat = None
-    if args.meshcat_html:
-        from pydrake.geometry import Meshcat
-
-        from diagrams.recording import look_at_organ
-        from models.scenarios import X_WC
-
-        meshcat = Meshcat()
-        look_at_organ(meshcat, X_WC(scenario)[:3, 3])
-    t0 = time.perf_counter()
-    mesh = organ_mesh(scenario)
-    station = MakePalpationStation(
-        scenario,
-        fidelity=args.fidelity,
-        strategy=args.strategy,
-        seed=args.seed,
-        log_path=log_path,
-        meshcat=meshcat,
-        organ_C=mesh,
-    )
-    t_build = time.perf_counter() - t0
-    truth = scenario_ground_truth(scenario, organ_C=mesh, probe=station.static_probe)
-    t_truth = time.perf_counter() - t0 - t_build
-    X_true = X_CR(scenario)
-    estimator = station.estimator
-    bar = _progress(n, f"{args.scenario} {args.fidelity} {args.strategy}")
-
-    def on_record(record, context):
-        # The estimate as it stands when the record is logged (it takes the
-        # record in at its next update, a few ms of simulated time later).
-        estimate = estimator.GetOutputPort("estimate").Eval(
-            estimator.GetMyContextFromRoot(context)
-        )
-        text = f"probe {record.probe_id} {record.status}"
-        reg = estimate["registration"]
-        if reg is not None:
-            pts = [r.contact_point for r in estimate["records"] if r.n_samples]
-            err = registration_rms(reg.transform, X_true, np.array(pts)) / MM
-            text += f" | reg {err:.2f} mm (residual {reg.rms / MM:.2f})"
-        if estimate["planner"].gp.n_samples_:
-            m = map_metrics(estimate["planner"].gp.predict(truth.grid), truth.stiffness)
-            text += f" | map RMSE {m.rmse:.0f} N/m IoU {m.iou:.2f}"
-        bar.update(1)
-        bar.set_postfix_str(text, refresh=False)
-
-    if meshcat is not None:
-        meshcat.StartRecording(frames_per_second=20.0, set_visualizations_while_recording=False)
     try:
-        records, estimate, simulator = RunPalpation(station, n, on_record=on_record)
-    finally:
-        bar.close()
-    t_run = time.perf_counter() - t0 - t_build - t_truth
-    gp = estimate["planner"].gp
-    mean = gp.predict(truth.grid)
-    metrics = map_metrics(mean, truth.stiffness)
-    reg = estimate["registration"]
-    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
-    contacts = np.array(
-        [r.contact_point for r in records if np.all(np.isfinite(r.contact_point))]
-    ).reshape(-1, 3)
-    names = ["x_mm", "y_mm", "z_mm", "theta_x_deg", "theta_y_deg", "theta_z_deg"]
-    latency = np.array(estimate["latency_s"])
-    aimed = np.array(estimate["desired"][: len(records)])
-    missed = [
-        float(np.linalg.norm(r.contact_point[:2] - d)) / MM
-        for r, d in zip(records, aimed, strict=True)
-        if np.all(np.isfinite(r.contact_point))
-    ]
-    summary = {
-        "scenario": args.scenario,
-        "fidelity": args.fidelity,
-        "strategy": args.strategy,
-        "seed": args.seed,
-        "probes": n,
-        "statuses": {
-            st: sum(r.status == st for r in records) for st in sorted({r.status for r in records})
-        },
-        "true_parameters": dict(
-            zip(names, map(float, pose_parameters_mm_deg(X_true)), strict=True)
-        ),
-        "initial_guess_parameters": dict.fromkeys(names, 0.0),
-        "estimated_parameters": None
-        if reg is None
-        else dict(zip(names, map(float, pose_parameters_mm_deg(reg.transform)), strict=True)),
-        "registration_rms_mm": None
-        if reg is None
-        else registration_rms(reg.transform, X_true, points) / MM,
-        "registration_residual_mm": None if reg is None else reg.rms / MM,
-        "registration_condition_number": None if reg is None else reg.condition_number,
-        "registration_error": estimate["registration_error"],
-        "registration_rms_definition": "RMS over all probed points of |X_est p - X_true p|",
-        "map": {
-            "rmse_N_per_m": metrics.rmse,
-            "iou": metrics.iou,
-            "f1": metrics.f1,
-            "stiff_threshold_N_per_m": metrics.threshold,
-            "ground_truth_points": len(truth.grid),
-        },
-        "aiming_miss_mm": {
-            "median": float(np.median(missed)) if missed else None,
-            "max": float(np.max(missed)) if missed else None,
-        },
-        "timings_s": {
-            "build": t_build,
-            "ground_truth": t_truth,
-            "simulate": t_run,
-            "simulated": simulator.get_context().get_time(),
-            "per_probe": t_run / n,
-            # Simulated over wall time (the quasistatic fidelity's simulated
-            # time is a bookkeeping 0.05 s a probe: no factor).
-            "realtime_factor": simulator.get_context().get_time() / t_run
-            if args.fidelity == "dynamic"
-            else None,
-            "estimator_per_probe_median": float(np.median(latency)) if len(latency) else None,
-            "estimator_per_probe_max": float(np.max(latency)) if len(latency) else None,
-        },
-        "peak_memory_mb": _peak_memory_mb(),
-    }
-    truth.to_csv(os.path.join(args.out, "ground_truth.csv"))
-    from analysis.plots import save_map, save_registration_view
-
-    lo, hi = float(truth.stiffness.min()), float(truth.stiffness.max())
-    save_map(
-        os.path.join(args.out, "ground_truth.png"),
-        truth.grid,
-        truth.stiffness,
-        truth.roi,
-        f"{args.scenario}: ground truth",
-        lo,
-        hi,
-        metrics.threshold,
-    )
-    save_map(
-        os.path.join(args.out, "estimate.png"),
-        truth.grid,
-        mean,
-        truth.roi,
-        f"{args.scenario}: GP estimate after {n} probes, probing order",
-        lo,
-        hi,
-        metrics.threshold,
-        points=contacts,
-        order=True,
-    )
-    outputs = ["probes.csv (written as it went)", "summary.json", "ground_truth.csv"]
-    outputs += ["ground_truth.png", "estimate.png"]
-    if reg is not None and len(contacts):
-        save_registration_view(
-            os.path.join(args.out, "registration.png"),
-            mesh,
-            contacts,
-            np.eye(4),
-            reg.transform,
-            f"{args.scenario}: contact points before (identity) and after registration",
+        summary, outputs = run_session(
+            args.scenario,
+            probes=args.probes,
+            fidelity=args.fidelity,
+            strategy=args.strategy,
+            seed=args.seed,
+            out=args.out,
+            meshcat_html=args.meshcat_html,
+            deformation=args.deformation,
         )
-        outputs.append("registration.png")
-    if meshcat is not None:
-        from diagrams.recording import (
-            draw_probes,
-            draw_stiffness_map,
-            finish_recording,
-            organ_map_mesh,
-        )
-
-        X_map = reg.transform if reg is not None else np.eye(4)
-        V, F, colours = organ_map_mesh(mesh, X_map, truth.roi, gp.predict, lo, hi)
-        draw_stiffness_map(meshcat, V, F, colours)
-        values = gp.predict(contacts[:, :2]) if len(contacts) else np.zeros(0)
-        draw_probes(meshcat, contacts, values, lo, hi)
-        t_end = simulator.get_context().get_time()
-        summary["recording_bytes"] = finish_recording(meshcat, args.meshcat_html, t_end)
-        outputs.append(f"the recording {args.meshcat_html}")
-    _write_json(os.path.join(args.out, "summary.json"), summary)
+    except ValueError as err:
+        print(f"palpate run: error: {err}", file=sys.stderr)
+        return 2
     rms = summary["registration_rms_mm"]
+    m = summary["map"]
+    t = summary["timings_s"]
     print(
-        f"{args.scenario} ({args.fidelity}): {n} probes ({args.strategy}, seed {args.seed}) "
-        f"in {t_run:.1f} s ({t_run / n:.2f} s a probe): registration RMS "
+        f"{args.scenario} ({args.fidelity}): {summary['probes']} probes ({args.strategy}, "
+        f"seed {args.seed}) in {t['simulate']:.1f} s ({t['per_probe']:.2f} s a probe): "
+        "registration RMS "
         + (f"{rms:.3f} mm" if rms is not None else "n/a")
-        + f"; map RMSE {metrics.rmse:.0f} N/m, stiff-region IoU {metrics.iou:.2f}, "
-        f"F1 {metrics.f1:.2f}; peak memory {summary['peak_memory_mb']:.0f} MB"
+        + f"; map RMSE {m['rmse_N_per_m']:.0f} N/m, stiff-region IoU {m['iou']:.2f}, "
+        f"F1 {m['f1']:.2f}; peak memory {summary['peak_memory_mb']:.0f} MB"
     )
     print(f"results in {args.out}: " + ", ".join(outputs))
     return 0
@@ -684,6 +509,12 @@ def make_parser():
         "each probe answered by posed contact queries (fast sweeps)",
     )
     run.add_argument("--out", default="results/run", help="output folder")
+    run.add_argument(
+        "--deformation",
+        choices=["affine", "linear"],
+        default="affine",
+        help="the CMU's depth model (see palpate register)",
+    )
     run.add_argument(
         "--meshcat-html",
         metavar="FILE",

@@ -89,6 +89,7 @@ def MakePalpationStation(
     organ_C=None,
     config=None,
     publish_period=0.05,
+    deformation="affine",
 ):
     """Build the station for a scenario.
 
@@ -103,6 +104,7 @@ def MakePalpationStation(
         organ_C: The organ mesh, if already made.
         config: A ``ProbingConfig`` (default: the paper's procedure).
         publish_period: Meshcat's publish period in simulated time, s.
+        deformation: The CMU's depth model, "affine" or the paper's "linear".
 
     Returns:
         PalpationStation.
@@ -119,6 +121,7 @@ def MakePalpationStation(
         n_initial=scenario.n_initial,
         period=ESTIMATOR_PERIOD_S,
         probe_radius=scenario.probe.radius_m,
+        deformation=deformation,
     )
     return MakeProbingStation(
         scenario, estimator, fidelity, log_path, meshcat, mesh, config, publish_period

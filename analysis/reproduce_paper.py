@@ -1,0 +1,252 @@
+"""Reproduce Ayvali et al. (2016): Table II and the figures, side by side with the paper.
+
+Runs the four examples as the paper did (19 initial probes - the ROI's
+vertices and interior points - then 100 EI probes for Examples 1-3 and 60
+for Example 4, an exploration probe after every 5, the identity as the
+initial guess) through the palpation station, and prints the paper's
+Table II beside this toolkit's. Writes the figures that correspond to the
+paper's and a markdown report with the table and the figures:
+
+- Fig. 1: expected improvement on a 1-D example;
+- Fig. 2: EI against uniform sampling at 100 probes, on the artery and on
+  the multi-feature map (quasistatic fidelity);
+- Figs. 5-6, 9-10: registration (before/after) and stiffness maps (ground
+  truth, estimate) of each example;
+- Fig. 8: force against depth at three locations on the liver.
+
+    python -m analysis.reproduce_paper [--fidelity dynamic] [--out analysis/paper]
+                                       [--scenarios NAME ...]
+"""
+
+import argparse
+import json
+import os
+import shutil
+import time
+
+import numpy as np
+
+from analysis.plots import plt
+from diagrams.session import run_session
+from systems.estimation.acquisition import expected_improvement
+from systems.estimation.gp import StiffnessGP
+from systems.estimation.probe_log import read_probe_log
+from systems.estimation.stiffness import fit_probe_stiffness, normal_forces, probe_depths
+
+EXAMPLES = {
+    "multimodal": 1,
+    "multimodal_noisy": 2,
+    "silicone_artery": 3,
+    "liver_inclusion": 4,
+}
+NAMES = ["x_mm", "y_mm", "z_mm", "theta_x_deg", "theta_y_deg", "theta_z_deg"]
+
+# The paper's Table II (x, y, z mm; theta_x, theta_y, theta_z deg; RMS mm).
+PAPER_ACTUAL = {
+    1: (5, 10, -15, 11.46, -11.46, 5.73),
+    2: (5, 10, -15, 11.46, -11.46, 5.73),
+    3: (5, 10, -15, 11.46, -11.46, 5.73),
+    4: (5, 7, -13, 11.45, -5.72, 8.59),
+}
+PAPER_CMU = {
+    1: (4.51, 9.56, -15.03, 12.57, -11.42, 5.53, 0.91),
+    2: (4.31, 9.55, -14.97, 12.53, -11.42, 5.53, 1.04),
+    3: (4.56, 9.24, -14.97, 12.58, -11.27, 5.69, 1.14),
+    4: (5.78, 6.4, -13.04, 11.84, -5.50, 8.66, 0.74),
+}
+RMS_TARGET_MM = 0.5
+
+
+def table_ii(summaries):
+    """The paper's Table II and this toolkit's rows, as markdown."""
+    head = (
+        "| | Example | x (mm) | y (mm) | z (mm) | theta_x (deg) | theta_y (deg) "
+        "| theta_z (deg) | RMS (mm) |\n|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+
+    def fmt(values):
+        return " | ".join(f"{v:.2f}" for v in values)
+
+    for group in ((1, 2, 3), (4,)):
+        present = [e for e in group if e in summaries]
+        if not present:
+            continue
+        label = "1-3" if group == (1, 2, 3) else "4"
+        actual = summaries[present[0]]["true_parameters"]
+        lines.append(f"| Actual | {label} | {fmt([actual[k] for k in NAMES])} | -- |")
+        lines.append(f"| Guess | {label} | {fmt([0.0] * 6)} | -- |")
+        for e in present:
+            lines.append(f"| CMU, paper | {e} | {fmt(PAPER_CMU[e][:6])} | {PAPER_CMU[e][6]:.2f} |")
+        for e in present:
+            s = summaries[e]
+            est = s["estimated_parameters"]
+            if est is None:
+                lines.append(f"| CMU, this toolkit | {e} | no registration | -- |")
+                continue
+            lines.append(
+                f"| CMU, this toolkit | {e} | {fmt([est[k] for k in NAMES])} "
+                f"| {s['registration_rms_mm']:.2f} |"
+            )
+    return "\n".join(lines)
+
+
+def figure_1(path):
+    """Expected improvement on a 1-D function: the posterior and where EI picks."""
+    rng = np.random.default_rng(0)
+    x = np.linspace(0, 0.04, 400)[:, None]
+
+    def f(t):
+        return (
+            500
+            + 1500 * np.exp(-((t - 0.012) ** 2) / 2e-5)
+            + 900 * np.exp(-((t - 0.03) ** 2) / 1e-5)
+        )
+
+    X = np.sort(rng.uniform(0, 0.04, 5))[:, None]
+    gp = StiffnessGP()
+    gp.fit(X, f(X[:, 0]))
+    mean, std = gp.predict(x, return_std=True)
+    ei = expected_improvement(mean, std, gp.y_train_.max())
+    fig, (a, b) = plt.subplots(2, 1, figsize=(6, 5), dpi=120, sharex=True)
+    a.plot(x / 1e-3, f(x[:, 0]), "k--", lw=1, label="true stiffness")
+    a.plot(x / 1e-3, mean, "tab:blue", label="GP mean")
+    a.fill_between(x[:, 0] / 1e-3, mean - 2 * std, mean + 2 * std, alpha=0.2, label="2 std")
+    a.plot(X / 1e-3, f(X[:, 0]), "ko", label="probes")
+    a.set_ylabel("stiffness (N/m)")
+    a.legend(fontsize=7)
+    b.plot(x / 1e-3, ei, "tab:red")
+    k = int(np.argmax(ei))
+    b.axvline(
+        x[k, 0] / 1e-3, color="tab:red", ls=":", label=f"next probe, x = {x[k, 0] / 1e-3:.1f} mm"
+    )
+    b.set_xlabel("x (mm)")
+    b.set_ylabel("expected improvement")
+    b.legend(fontsize=7)
+    a.set_title("Fig. 1: expected improvement on a 1-D example (l = 3 mm)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def figure_2(path, work, fidelity="quasistatic"):
+    """EI against uniform sampling at 100 probes after the initial design."""
+    fig, axes = plt.subplots(2, 3, figsize=(13, 8), dpi=110)
+    rows = []
+    for i, name in enumerate(("silicone_artery", "multimodal")):
+        truth = None
+        for j, strategy in enumerate(("ei", "uniform")):
+            out = os.path.join(work, f"fig2_{name}_{strategy}")
+            summary, _ = run_session(name, 119, fidelity, strategy, 0, out, progress=False)
+            rows.append((name, strategy, summary["map"]))
+            grid = np.loadtxt(os.path.join(out, "ground_truth.csv"), delimiter=",", skiprows=1)
+            truth = grid
+            records = read_probe_log(os.path.join(out, "probes.csv"))
+            image = plt.imread(os.path.join(out, "estimate.png"))
+            axes[i, j + 1].imshow(image)
+            axes[i, j + 1].axis("off")
+            axes[i, j + 1].set_title(
+                f"{name}, {strategy}: IoU {summary['map']['iou']:.2f}, "
+                f"RMSE {summary['map']['rmse_N_per_m']:.0f} N/m ({len(records)} probes)",
+                fontsize=8,
+            )
+        image = plt.imread(os.path.join(work, f"fig2_{name}_ei", "ground_truth.png"))
+        axes[i, 0].imshow(image)
+        axes[i, 0].axis("off")
+        axes[i, 0].set_title(f"{name}: ground truth ({len(truth)} posed probes)", fontsize=8)
+    fig.suptitle("Fig. 2: EI against uniform sampling, 19 + 100 probes", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return rows
+
+
+def figure_8(path, log_path):
+    """Force against depth at three locations: the softest, a median and the stiffest probe."""
+    records = [r for r in read_probe_log(log_path) if r.status == "ok" and r.n_samples >= 3]
+    fits = [fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal) for r in records]
+    order = np.argsort([f.slope_N_per_m for f in fits])
+    picks = [order[0], order[len(order) // 2], order[-1]]
+    fig, ax = plt.subplots(figsize=(5.5, 4), dpi=120)
+    for k, marker in zip(picks, ("s", "*", "o"), strict=True):
+        r, fit = records[k], fits[k]
+        d = probe_depths(r.positions, r.contact_point, r.normal)
+        force = normal_forces(r.forces, r.normal)
+        ax.plot(
+            d / 1e-3,
+            force,
+            marker,
+            ls="none",
+            label=f"probe {r.probe_id}: {fit.slope_N_per_m:.0f} N/m",
+        )
+        ax.plot(d / 1e-3, fit.slope_N_per_m * d + fit.intercept_N, "k-", lw=0.6)
+    ax.set_xlabel("depth (mm)")
+    ax.set_ylabel("normal force (N)")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 8: force against depth at three locations (liver), line fits", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fidelity", default="dynamic", choices=["dynamic", "quasistatic"])
+    parser.add_argument("--scenarios", nargs="*", default=list(EXAMPLES))
+    parser.add_argument("--out", default="analysis/paper", help="report and figures")
+    parser.add_argument("--work", default="results/paper", help="the sessions' full outputs")
+    parser.add_argument("--skip-fig2", action="store_true")
+    args = parser.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    t0 = time.perf_counter()
+    summaries = {}
+    for name in args.scenarios:
+        work = os.path.join(args.work, name)
+        summary, _ = run_session(name, None, args.fidelity, "ei", 0, work, progress=False)
+        summaries[EXAMPLES[name]] = summary
+        e = EXAMPLES[name]
+        for figure in ("registration", "ground_truth", "estimate"):
+            src = os.path.join(work, f"{figure}.png")
+            if os.path.exists(src):
+                shutil.copy(src, os.path.join(args.out, f"example{e}_{figure}.png"))
+        t = summary["timings_s"]
+        print(
+            f"Example {e} ({name}, {args.fidelity}): {summary['probes']} probes, "
+            f"{summary['statuses']}, registration RMS {summary['registration_rms_mm']:.3f} mm, "
+            f"map IoU {summary['map']['iou']:.2f}, {t['per_probe']:.2f} s a probe, "
+            f"session {t['build'] + t['ground_truth'] + t['simulate']:.0f} s",
+            flush=True,
+        )
+    table = table_ii(summaries)
+    print()
+    print(table)
+    figure_1(os.path.join(args.out, "fig1_expected_improvement.png"))
+    if 4 in summaries:
+        figure_8(
+            os.path.join(args.out, "fig8_force_depth.png"),
+            os.path.join(args.work, "liver_inclusion", "probes.csv"),
+        )
+    fig2 = None
+    if not args.skip_fig2:
+        fig2 = figure_2(os.path.join(args.out, "fig2_ei_vs_uniform.png"), args.work)
+        print()
+        for name, strategy, m in fig2:
+            print(
+                f"Fig. 2 {name} {strategy}: IoU {m['iou']:.2f}, RMSE {m['rmse_N_per_m']:.0f} N/m"
+            )
+    with open(os.path.join(args.out, "table_ii.json"), "w") as f:
+        json.dump({str(k): v for k, v in summaries.items()}, f, indent=2)
+    with open(os.path.join(args.out, "table_ii.md"), "w") as f:
+        f.write(table + "\n")
+    missed = [
+        e for e, s in summaries.items() if (s["registration_rms_mm"] or np.inf) > RMS_TARGET_MM
+    ]
+    print(
+        f"\nregistration RMS target {RMS_TARGET_MM} mm: "
+        + ("met on all examples" if not missed else f"missed on examples {missed}")
+        + f"; total {time.perf_counter() - t0:.0f} s; outputs in {args.out}"
+    )
+
+
+if __name__ == "__main__":
+    main()

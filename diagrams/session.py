@@ -1,0 +1,255 @@
+"""A palpation session on a named scenario: the station run with its ground truth,
+metrics, figures, summary and (optionally) recording - what ``palpate run``
+does, callable from analysis scripts."""
+
+import json
+import os
+import time
+
+import numpy as np
+
+# SI inside; the summary speaks the paper's mm and degrees.
+MM = 1e-3
+
+
+def _peak_memory_mb():
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def run_session(
+    scenario_name,
+    probes=None,
+    fidelity="dynamic",
+    strategy="ei",
+    seed=0,
+    out="results/run",
+    meshcat_html=None,
+    progress=True,
+    deformation="affine",
+):
+    """One palpation session on a named scenario, with all its outputs.
+
+    Args:
+        scenario_name: A scenario's name (``palpate scenarios``).
+        probes: The probe budget (default: the scenario's, the paper's).
+        fidelity: "dynamic" or "quasistatic".
+        strategy: The strategy's name.
+        seed: The strategy's seed.
+        out: The output folder (its probe log is replaced).
+        meshcat_html: Where to write the meshcat recording, or None.
+        progress: Show a progress bar with the live estimates.
+        deformation: The CMU's depth model ("affine", or the paper's "linear").
+
+    Returns:
+        (summary dict, as written to summary.json; list of what was written).
+
+    Raises:
+        ScenarioError: for an unknown scenario (naming the valid ones).
+        ValueError: for a budget below 1.
+    """
+    from diagrams.ground_truth import scenario_ground_truth
+    from diagrams.station import MakePalpationStation, RunPalpation
+    from models.scenarios import X_CR, LoadScenario, organ_mesh
+    from systems.estimation.metrics import map_metrics, registration_rms
+    from systems.estimation.pose import pose_parameters_mm_deg
+
+    scenario = LoadScenario(scenario_name)
+    n = probes if probes is not None else scenario.n_initial + scenario.n_probes
+    if n < 1:
+        raise ValueError(f"the probe budget must be at least 1, not {n}")
+    os.makedirs(out, exist_ok=True)
+    log_path = os.path.join(out, "probes.csv")
+    if os.path.exists(log_path):
+        os.remove(log_path)  # a new run's outputs replace the last run's in --out
+    meshcat = None
+    if meshcat_html:
+        from pydrake.geometry import Meshcat
+
+        from diagrams.recording import look_at_organ
+        from models.scenarios import X_WC
+
+        meshcat = Meshcat()
+        look_at_organ(meshcat, X_WC(scenario)[:3, 3])
+    t0 = time.perf_counter()
+    mesh = organ_mesh(scenario)
+    station = MakePalpationStation(
+        scenario,
+        fidelity=fidelity,
+        strategy=strategy,
+        seed=seed,
+        log_path=log_path,
+        meshcat=meshcat,
+        organ_C=mesh,
+        deformation=deformation,
+    )
+    t_build = time.perf_counter() - t0
+    truth = scenario_ground_truth(scenario, organ_C=mesh, probe=station.static_probe)
+    t_truth = time.perf_counter() - t0 - t_build
+    X_true = X_CR(scenario)
+    estimator = station.estimator
+    bar = _progress(n, f"{scenario_name} {fidelity} {strategy}", disable=not progress)
+
+    def on_record(record, context):
+        # The estimate as it stands when the record is logged (it takes the
+        # record in at its next update, a few ms of simulated time later).
+        estimate = estimator.GetOutputPort("estimate").Eval(
+            estimator.GetMyContextFromRoot(context)
+        )
+        text = f"probe {record.probe_id} {record.status}"
+        reg = estimate["registration"]
+        if reg is not None:
+            pts = [r.contact_point for r in estimate["records"] if r.n_samples]
+            err = registration_rms(reg.transform, X_true, np.array(pts)) / MM
+            text += f" | reg {err:.2f} mm (residual {reg.rms / MM:.2f})"
+        if estimate["planner"].gp.n_samples_:
+            m = map_metrics(estimate["planner"].gp.predict(truth.grid), truth.stiffness)
+            text += f" | map RMSE {m.rmse:.0f} N/m IoU {m.iou:.2f}"
+        bar.update(1)
+        bar.set_postfix_str(text, refresh=False)
+
+    if meshcat is not None:
+        meshcat.StartRecording(frames_per_second=20.0, set_visualizations_while_recording=False)
+    try:
+        records, estimate, simulator = RunPalpation(station, n, on_record=on_record)
+    finally:
+        bar.close()
+    t_run = time.perf_counter() - t0 - t_build - t_truth
+    gp = estimate["planner"].gp
+    mean = gp.predict(truth.grid)
+    metrics = map_metrics(mean, truth.stiffness)
+    reg = estimate["registration"]
+    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
+    contacts = np.array(
+        [r.contact_point for r in records if np.all(np.isfinite(r.contact_point))]
+    ).reshape(-1, 3)
+    names = ["x_mm", "y_mm", "z_mm", "theta_x_deg", "theta_y_deg", "theta_z_deg"]
+    latency = np.array(estimate["latency_s"])
+    aimed = np.array(estimate["desired"][: len(records)])
+    missed = [
+        float(np.linalg.norm(r.contact_point[:2] - d)) / MM
+        for r, d in zip(records, aimed, strict=True)
+        if np.all(np.isfinite(r.contact_point))
+    ]
+    summary = {
+        "scenario": scenario_name,
+        "fidelity": fidelity,
+        "strategy": strategy,
+        "seed": seed,
+        "deformation": deformation,
+        "probes": n,
+        "statuses": {
+            st: sum(r.status == st for r in records) for st in sorted({r.status for r in records})
+        },
+        "true_parameters": dict(
+            zip(names, map(float, pose_parameters_mm_deg(X_true)), strict=True)
+        ),
+        "initial_guess_parameters": dict.fromkeys(names, 0.0),
+        "estimated_parameters": None
+        if reg is None
+        else dict(zip(names, map(float, pose_parameters_mm_deg(reg.transform)), strict=True)),
+        "registration_rms_mm": None
+        if reg is None
+        else registration_rms(reg.transform, X_true, points) / MM,
+        "registration_residual_mm": None if reg is None else reg.rms / MM,
+        "registration_condition_number": None if reg is None else reg.condition_number,
+        "registration_error": estimate["registration_error"],
+        "registration_rms_definition": "RMS over all probed points of |X_est p - X_true p|",
+        "map": {
+            "rmse_N_per_m": metrics.rmse,
+            "iou": metrics.iou,
+            "f1": metrics.f1,
+            "stiff_threshold_N_per_m": metrics.threshold,
+            "ground_truth_points": len(truth.grid),
+        },
+        "aiming_miss_mm": {
+            "median": float(np.median(missed)) if missed else None,
+            "max": float(np.max(missed)) if missed else None,
+        },
+        "timings_s": {
+            "build": t_build,
+            "ground_truth": t_truth,
+            "simulate": t_run,
+            "simulated": simulator.get_context().get_time(),
+            "per_probe": t_run / n,
+            # Simulated over wall time (the quasistatic fidelity's simulated
+            # time is a bookkeeping 0.05 s a probe: no factor).
+            "realtime_factor": simulator.get_context().get_time() / t_run
+            if fidelity == "dynamic"
+            else None,
+            "estimator_per_probe_median": float(np.median(latency)) if len(latency) else None,
+            "estimator_per_probe_max": float(np.max(latency)) if len(latency) else None,
+        },
+        "peak_memory_mb": _peak_memory_mb(),
+    }
+    truth.to_csv(os.path.join(out, "ground_truth.csv"))
+    from analysis.plots import save_map, save_registration_view
+
+    lo, hi = float(truth.stiffness.min()), float(truth.stiffness.max())
+    save_map(
+        os.path.join(out, "ground_truth.png"),
+        truth.grid,
+        truth.stiffness,
+        truth.roi,
+        f"{scenario_name}: ground truth",
+        lo,
+        hi,
+        metrics.threshold,
+    )
+    save_map(
+        os.path.join(out, "estimate.png"),
+        truth.grid,
+        mean,
+        truth.roi,
+        f"{scenario_name}: GP estimate after {n} probes, probing order",
+        lo,
+        hi,
+        metrics.threshold,
+        points=contacts,
+        order=True,
+    )
+    outputs = ["probes.csv (written as it went)", "summary.json", "ground_truth.csv"]
+    outputs += ["ground_truth.png", "estimate.png"]
+    if reg is not None and len(contacts):
+        save_registration_view(
+            os.path.join(out, "registration.png"),
+            mesh,
+            contacts,
+            np.eye(4),
+            reg.transform,
+            f"{scenario_name}: contact points before (identity) and after registration",
+        )
+        outputs.append("registration.png")
+    if meshcat is not None:
+        from diagrams.recording import (
+            draw_probes,
+            draw_stiffness_map,
+            finish_recording,
+            organ_map_mesh,
+        )
+
+        X_map = reg.transform if reg is not None else np.eye(4)
+        V, F, colours = organ_map_mesh(mesh, X_map, truth.roi, gp.predict, lo, hi)
+        draw_stiffness_map(meshcat, V, F, colours)
+        values = gp.predict(contacts[:, :2]) if len(contacts) else np.zeros(0)
+        draw_probes(meshcat, contacts, values, lo, hi)
+        t_end = simulator.get_context().get_time()
+        summary["recording_bytes"] = finish_recording(meshcat, meshcat_html, t_end)
+        outputs.append(f"the recording {meshcat_html}")
+    _write_json(os.path.join(out, "summary.json"), summary)
+    return summary, outputs
+
+
+def _write_json(path, data):
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+
+
+def _progress(total, desc, disable=False):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="probe", leave=False, disable=disable)
