@@ -1,12 +1,14 @@
 """The ``palpate`` command line."""
 
 import argparse
-import json
 import os
 import sys
 import time
 
 import numpy as np
+
+from diagrams.session import progress_bar as _progress
+from diagrams.session import write_json as _write_json
 
 # SI inside; the command line speaks the paper's mm and degrees.
 MM = 1e-3
@@ -247,14 +249,6 @@ def cmd_replay(args):
     return 0
 
 
-def _progress(total, desc):
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total, desc=desc, unit="probe", file=sys.stderr, leave=False, mininterval=0.2
-    )
-
-
 def _replay_summary(args, dataset, result, t_load):
     truth = result.truth
     snaps = np.array([s["snap_m"] for s in result.steps]) / MM
@@ -389,14 +383,6 @@ def cmd_run(args):
     )
     print(f"results in {args.out}: " + ", ".join(outputs))
     return 0
-
-
-def _write_json(path, data):
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
 
 
 def make_parser():

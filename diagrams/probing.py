@@ -108,6 +108,23 @@ def safe_height(scenario, mesh_C):
     return float(np.nanmax(points[:, 2]) + r + 5e-3)
 
 
+def scenario_probing_config(scenario, mesh_C, config=None):
+    """The probing procedure (default: the paper's) with the scenario's sensor
+    range and noise, and a safe height above its organ unless one is set."""
+    config = config or ProbingConfig()
+    return replace(
+        config,
+        safe_height_m=(
+            safe_height(scenario, mesh_C)
+            if np.isnan(config.safe_height_m)
+            else config.safe_height_m
+        ),
+        force_saturation_N=scenario.sensor.force_saturation_N,
+        force_noise_N=scenario.sensor.force_noise_N,
+        position_noise_m=scenario.sensor.position_noise_m,
+    )
+
+
 def AddVisualization(builder, plant, scene_graph, meshcat, publish_period):
     """Meshcat drawings of the world (illustration geometry) and of the
     contact (force arrows, hydroelastic pressure) at ``publish_period``."""
@@ -162,17 +179,7 @@ def MakeProbingDiagram(
     plant.Finalize()
     if meshcat is not None:
         AddVisualization(builder, plant, scene_graph, meshcat, publish_period)
-    if config is None:
-        config = ProbingConfig()
-    config = replace(
-        config,
-        safe_height_m=(
-            safe_height(scenario, mesh) if np.isnan(config.safe_height_m) else config.safe_height_m
-        ),
-        force_saturation_N=scenario.sensor.force_saturation_N,
-        force_noise_N=scenario.sensor.force_noise_N,
-        position_noise_m=scenario.sensor.position_noise_m,
-    )
+    config = scenario_probing_config(scenario, mesh, config)
     wrench, position, _ = AddProbeSensors(builder, plant, robot, scenario.sensor)
     controller = builder.AddNamedSystem(
         "controller", HybridForceController(period=h, max_speed=config.move_speed_m_per_s)

@@ -4,6 +4,7 @@ does, callable from analysis scripts."""
 
 import json
 import os
+import sys
 import time
 
 import numpy as np
@@ -89,7 +90,7 @@ def run_session(
     t_truth = time.perf_counter() - t0 - t_build
     X_true = X_CR(scenario)
     estimator = station.estimator
-    bar = _progress(n, f"{scenario_name} {fidelity} {strategy}", disable=not progress)
+    bar = progress_bar(n, f"{scenario_name} {fidelity} {strategy}", disable=not progress)
 
     def on_record(record, context):
         # The estimate as it stands when the record is logged (it takes the
@@ -237,11 +238,12 @@ def run_session(
         t_end = simulator.get_context().get_time()
         summary["recording_bytes"] = finish_recording(meshcat, meshcat_html, t_end)
         outputs.append(f"the recording {meshcat_html}")
-    _write_json(os.path.join(out, "summary.json"), summary)
+    write_json(os.path.join(out, "summary.json"), summary)
     return summary, outputs
 
 
-def _write_json(path, data):
+def write_json(path, data):
+    """Write ``data`` as indented JSON, making the folder."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     with open(path, "w") as f:
@@ -249,7 +251,16 @@ def _write_json(path, data):
         f.write("\n")
 
 
-def _progress(total, desc, disable=False):
+def progress_bar(total, desc, disable=False):
+    """A tqdm bar counting probes."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="probe", leave=False, disable=disable)
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit="probe",
+        file=sys.stderr,
+        leave=False,
+        mininterval=0.2,
+        disable=disable,
+    )

@@ -15,7 +15,7 @@ The simulation ends when the probe budget is spent (a monitor).
 """
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -27,7 +27,7 @@ from diagrams.probing import (
     TargetList,
     budget_monitor,
     run_probes,
-    safe_height,
+    scenario_probing_config,
 )
 from diagrams.static_probe import StaticProbe
 from models.features import top_surface
@@ -37,7 +37,6 @@ from systems.estimation.domain import RegionOfInterest
 from systems.estimation.registration import SurfaceModel
 from systems.estimator import PalpationEstimator
 from systems.quasistatic import QuasistaticProber
-from systems.sequencer import ProbingConfig
 
 FIDELITIES = ("dynamic", "quasistatic")
 
@@ -188,17 +187,8 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
         scenario.probe.radius_m,
         meshcat=meshcat,
     )
-    config = config or ProbingConfig()
+    config = scenario_probing_config(scenario, mesh, config)
     h = scenario.plant_config.time_step
-    config = replace(
-        config,
-        safe_height_m=(
-            safe_height(scenario, mesh) if np.isnan(config.safe_height_m) else config.safe_height_m
-        ),
-        force_saturation_N=scenario.sensor.force_saturation_N,
-        force_noise_N=scenario.sensor.force_noise_N,
-        position_noise_m=scenario.sensor.position_noise_m,
-    )
     mesh_W = mesh.copy().apply_transform(X_WC(scenario))
     r = scenario.probe.radius_m
 
