@@ -304,6 +304,11 @@ class ProbeSequencer(LeafSystem):
             full = len(window) == 3
             # Armed only once free of the tissue: a touch is a rise from zero force.
             s["armed"] = s["armed"] or (full and np.mean(window) < 0.5 * self._touch)
+            if not s["armed"]:
+                # Still pressed (the retreat fell short: a steep flank where
+                # the ball slid, a late first touch): back off along n at the
+                # touch speed until free, then come back.
+                s["start"] = s["start"] + 2 * c.touch_speed_m_per_s * self._h * n
             if s["armed"] and full and np.mean(window) > self._touch:
                 s["touch"] = p.copy()
                 self._enter(s, "steps", t)

@@ -184,3 +184,18 @@ def test_a_probe_past_its_time_limit_is_a_timeout_and_the_next_one_runs():
         from systems.sequencer import ProbeSequencer
 
         ProbeSequencer(ProbingConfig())
+
+
+def test_a_steep_flank_is_probed_along_its_normal():
+    """A ball aimed at the phantom's 64 degree flank: the 0.5 N press (force
+    control along z) leaves it deeper along n than the retreat allows for;
+    the re-approach backs off until free, then finds the touch."""
+    s = LoadScenario("silicone_artery")
+    records, _, mesh = probe_and_check(s, [[0.0207, 0.0204]])
+    r = records[0]
+    assert r.status == "ok", r.note
+    assert np.degrees(np.arccos(r.normal[2])) > 60
+    mesh_W = mesh.copy().apply_transform(X_WC(s))
+    p_true, n_true = closest_surface(mesh_W, r.contact_point)
+    assert np.degrees(np.arccos(np.clip(r.normal @ n_true, -1, 1))) < 2.0
+    assert np.linalg.norm(r.contact_point - p_true) < 0.3e-3
