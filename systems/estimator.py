@@ -23,7 +23,11 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from systems.estimation.aiming import aim_for_contact
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.probe_log import USABLE_STATUSES
-from systems.estimation.registration import RegistrationError, cmu_register
+from systems.estimation.registration import (
+    RegistrationError,
+    cmu_register,
+    default_initial_guesses,
+)
 from systems.estimation.stiffness import fit_probe_stiffness
 
 
@@ -227,8 +231,15 @@ class PalpationEstimator(LeafSystem):
         full = previous is None or (n - self._register_from) % self._reregister_every == 0
         try:
             if full:
+                # The multi-start: the paper's guess (the identity) and, once
+                # there is an estimate, the default seeds around it instead
+                # (nearer the answer: fewer iterations for each).
+                seeds = None
+                if previous is not None:
+                    points = np.vstack([r.positions for r in usable])
+                    seeds = [np.eye(4), *default_initial_guesses(previous.transform, points)]
                 data["registration"] = cmu_register(
-                    self._surface, usable, deformation=self._deformation
+                    self._surface, usable, initial_guesses=seeds, deformation=self._deformation
                 )
             else:
                 data["registration"] = cmu_register(
