@@ -11,8 +11,9 @@ if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing Debian's chromium for the recording test (once)..." >&2
     export DEBIAN_FRONTEND=noninteractive
     apt-get install -y --no-install-recommends chromium >/dev/null 2>&1 || {
-        apt-get update >/dev/null 2>&1
-        apt-get install -y --no-install-recommends chromium >/dev/null
+        apt-get update >/dev/null 2>&1 || true
+        apt-get install -y --no-install-recommends chromium >/dev/null 2>&1 ||
+            echo "could not install chromium: the meshcat-recording browser test will be skipped" >&2
     }
 else
     echo "no chromium and no root apt-get: the meshcat-recording browser test will be skipped" >&2
