@@ -150,7 +150,7 @@ def MakeProbingDiagram(
     organ_C=None,
     name="probing",
     meshcat=None,
-    publish_period=0.05,
+    publish_period=0.1,
 ):
     """The plant with the scenario's tissue, sensors, controller and sequencer.
 

@@ -111,7 +111,7 @@ def run_session(
         bar.set_postfix_str(text, refresh=False)
 
     if meshcat is not None:
-        meshcat.StartRecording(frames_per_second=20.0, set_visualizations_while_recording=False)
+        meshcat.StartRecording(frames_per_second=10.0, set_visualizations_while_recording=False)
     try:
         records, estimate, simulator = RunPalpation(station, n, on_record=on_record)
     finally:

@@ -87,7 +87,7 @@ def MakePalpationStation(
     meshcat=None,
     organ_C=None,
     config=None,
-    publish_period=0.05,
+    publish_period=0.1,
     deformation="affine",
 ):
     """Build the station for a scenario.
@@ -135,7 +135,7 @@ def MakeProbingStation(
     meshcat=None,
     organ_C=None,
     config=None,
-    publish_period=0.05,
+    publish_period=0.1,
 ):
     """The station's probing in either fidelity, with targets from a list or a system.
 
