@@ -21,7 +21,6 @@ import numpy as np
 from diagrams.station import MakeProbingStation, RunPalpation
 from models.scenarios import LoadScenario, organ_mesh, scenario_names
 from systems.estimation.domain import RegionOfInterest
-from systems.estimation.planner import ProbePlanner
 from systems.estimation.stiffness import fit_probe_stiffness
 
 MM = 1e-3
@@ -30,7 +29,7 @@ MM = 1e-3
 def design_targets(scenario):
     roi = RegionOfInterest(scenario.roi_xy_m)
     n_interior = max(0, scenario.n_initial - len(roi.vertices))
-    return ProbePlanner(roi, n_interior=n_interior).initial
+    return roi.initial_design(n_interior=n_interior)
 
 
 def stiffness(record):

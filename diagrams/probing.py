@@ -125,6 +125,36 @@ def scenario_probing_config(scenario, mesh_C, config=None):
     )
 
 
+def AddPlanAndLogger(builder, prober, targets, logger_period, log_path):
+    """Where the targets come from, and the probe-log writer, wired to a prober.
+
+    Args:
+        builder: The DiagramBuilder.
+        prober: A system with ``target`` input and ``probe_record`` and
+            ``probes_done`` outputs (the ProbeSequencer, the QuasistaticProber).
+        targets: (k, 2) targets (x, y), m, for a TargetList; or a target
+            system (named "estimator") with a ``probes_done`` input,
+            optionally a ``probe_record`` input, and a ``target`` output.
+        logger_period: The logger's publish period, s.
+        log_path: The probe log, or None.
+
+    Returns:
+        (the target system, the ProbeRecordLogger).
+    """
+    if isinstance(targets, LeafSystem):
+        plan = builder.AddNamedSystem("estimator", targets)
+    else:
+        plan = builder.AddNamedSystem("targets", TargetList(targets))
+    logger = builder.AddNamedSystem("logger", ProbeRecordLogger(logger_period, log_path))
+    builder.Connect(prober.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
+    if plan.HasInputPort("probe_record"):
+        builder.Connect(prober.GetOutputPort("probe_record"), plan.GetInputPort("probe_record"))
+    for port in ("probe_record", "probes_done"):
+        builder.Connect(prober.GetOutputPort(port), logger.GetInputPort(port))
+    builder.Connect(plan.GetOutputPort("target"), prober.GetInputPort("target"))
+    return plan, logger
+
+
 def AddVisualization(builder, plant, scene_graph, meshcat, publish_period):
     """Meshcat drawings of the world (illustration geometry) and of the
     contact (force arrows, hydroelastic pressure) at ``publish_period``."""
@@ -189,15 +219,7 @@ def MakeProbingDiagram(
     sequencer = builder.AddNamedSystem(
         "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
     )
-    if isinstance(targets, LeafSystem):
-        plan = builder.AddNamedSystem("estimator", targets)
-        if plan.HasInputPort("probe_record"):
-            builder.Connect(
-                sequencer.GetOutputPort("probe_record"), plan.GetInputPort("probe_record")
-            )
-    else:
-        plan = builder.AddNamedSystem("targets", TargetList(targets))
-    logger = builder.AddNamedSystem("logger", ProbeRecordLogger(h, log_path))
+    plan, logger = AddPlanAndLogger(builder, sequencer, targets, h, log_path)
     for name in ("mode", "position", "force_direction", "force"):
         builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(wrench, controller.GetInputPort("wrench"))
@@ -206,10 +228,6 @@ def MakeProbingDiagram(
     builder.Connect(
         controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot)
     )
-    builder.Connect(sequencer.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
-    builder.Connect(plan.GetOutputPort("target"), sequencer.GetInputPort("target"))
-    builder.Connect(sequencer.GetOutputPort("probe_record"), logger.GetInputPort("probe_record"))
-    builder.Connect(sequencer.GetOutputPort("probes_done"), logger.GetInputPort("probes_done"))
     weight = 9.81 * sum(
         plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
     )

@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from diagrams.probing import (
+    AddPlanAndLogger,
     MakeProbingDiagram,
     ProbeRecordLogger,
-    TargetList,
     budget_monitor,
     run_probes,
     scenario_probing_config,
@@ -211,17 +211,7 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
             sample_period=max(h, 2e-3),
         ),
     )
-    if isinstance(targets, LeafSystem):
-        plan = builder.AddNamedSystem("estimator", targets)
-    else:
-        plan = builder.AddNamedSystem("targets", TargetList(targets))
-    logger = builder.AddNamedSystem("logger", ProbeRecordLogger(ESTIMATOR_PERIOD_S, log_path))
-    builder.Connect(prober.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
-    if plan.HasInputPort("probe_record"):
-        builder.Connect(prober.GetOutputPort("probe_record"), plan.GetInputPort("probe_record"))
-    for port in ("probe_record", "probes_done"):
-        builder.Connect(prober.GetOutputPort(port), logger.GetInputPort(port))
-    builder.Connect(plan.GetOutputPort("target"), prober.GetInputPort("target"))
+    plan, logger = AddPlanAndLogger(builder, prober, targets, ESTIMATOR_PERIOD_S, log_path)
     diagram = builder.Build()
     diagram.set_name("palpation_station_quasistatic")
     station = PalpationStation(

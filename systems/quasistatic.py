@@ -205,7 +205,8 @@ class QuasistaticProber(LeafSystem):
             z0 = float(self._start_height(x, y))
             if np.isfinite(z0):
                 z_hi = min(z_hi, z0)
-        if not np.isfinite(f_up(z_hi)) or f_up(z_hi) >= c.contact_force_N:
+        start = f_up(z_hi)
+        if not np.isfinite(start) or start >= c.contact_force_N:
             z_hi = c.safe_height_m
         z = z_hi
         while True:
