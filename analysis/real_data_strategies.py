@@ -26,9 +26,9 @@ import os
 import time
 
 import numpy as np
-from scipy import stats
 
 from analysis.data import data_dir
+from analysis.statistics import curve_band, format_interval, mean_interval
 from systems.estimation.probing_data import load_probing_data
 from systems.estimation.replay import ground_truth, replay
 
@@ -36,19 +36,6 @@ DATASETS = ("whole_region_model_v2", "pig_liver_20150826_region1")
 STRATEGIES = ("ei", "ucb", "maxvar", "uniform", "grid")
 CHECKPOINTS = (20, 40, 60, 100)
 METRICS = ("rmse", "iou", "f1")
-
-
-def mean_interval(values, confidence=0.95):
-    """(mean, low, high): the mean and its Student-t confidence interval."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return (np.nan, np.nan, np.nan)
-    m = float(v.mean())
-    if v.size < 2 or np.all(v == v[0]):
-        return (m, m, m)
-    half = stats.t.ppf(0.5 + confidence / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
-    return (m, m - half, m + half)
 
 
 def run_all(folder, seeds, n_probes, n_initial=19):
@@ -111,11 +98,7 @@ def table(runs, n_probes):
 
 
 def _fmt(key, m, lo, hi):
-    if key == "rmse":
-        text = f"{m:.0f}"
-        return text if lo == hi else f"{text} [{lo:.0f}, {hi:.0f}]"
-    text = f"{m:.2f}"
-    return text if lo == hi else f"{text} [{lo:.2f}, {hi:.2f}]"
+    return format_interval(m, lo, hi, 0 if key == "rmse" else 2)
 
 
 def figure(runs, path):
@@ -138,15 +121,9 @@ def figure(runs, path):
                     ]
                 )
                 n = np.arange(curves.shape[1])
-                m = curves.mean(axis=0)
+                m, half = curve_band(curves)
                 ax.plot(n, m, color=colors[strategy], label=strategy, lw=1.3)
-                if len(curves) > 1:
-                    half = (
-                        stats.t.ppf(0.975, len(curves) - 1)
-                        * curves.std(axis=0, ddof=1)
-                        / np.sqrt(len(curves))
-                    )
-                    ax.fill_between(n, m - half, m + half, color=colors[strategy], alpha=0.2, lw=0)
+                ax.fill_between(n, m - half, m + half, color=colors[strategy], alpha=0.2, lw=0)
             ax.set_title(f"{name}", fontsize=9)
             ax.set_ylabel({"rmse": "map RMSE (N/m)", "iou": "stiff-region IoU"}[key])
             ax.grid(alpha=0.3)

@@ -385,6 +385,39 @@ def cmd_run(args):
     return 0
 
 
+def cmd_sweep(args):
+    """Run a sweep file's tasks on Dask, appending each result as it comes."""
+    from diagrams.sweep import load_sweep, run_sweep
+    from models.scenarios import scenario_names
+
+    sweep = load_sweep(args.sweep)
+    if args.workers is not None and args.workers < 0:
+        print("palpate sweep: error: --workers must be 0 (no Dask) or more", file=sys.stderr)
+        return 2
+    unknown = [s for s in sweep.scenarios if s not in scenario_names()]
+    if unknown:
+        print(
+            f"palpate sweep: warning: {', '.join(map(repr, unknown))} not a scenario here "
+            f"({', '.join(scenario_names())}): those tasks will fail and be recorded",
+            file=sys.stderr,
+        )
+    out = args.out or os.path.join("results", "sweeps", sweep.name)
+    outcome = run_sweep(
+        sweep,
+        out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        retry_failed=args.retry_failed,
+    )
+    print(
+        f"{sweep.name}: {outcome.tasks} tasks, {outcome.ran} run now on {outcome.scheduler} "
+        f"and {outcome.skipped} already done, {outcome.failed} failed, in "
+        f"{outcome.wall_s:.1f} s; results in {outcome.results}"
+    )
+    print(f"table and curves: python -m analysis.sweep_report {outcome.results}")
+    return 0
+
+
 def make_parser():
     parser = argparse.ArgumentParser(
         prog="palpate",
@@ -507,10 +540,34 @@ def make_parser():
         help="write a self-contained meshcat recording of the session to FILE",
     )
     run.set_defaults(func=cmd_run)
+
+    swp = sub.add_parser(
+        "sweep",
+        help="run a scenario/dataset x strategy x seed grid on Dask, resumable",
+        description="Each combination of a sweep file is one task: a palpation session "
+        "or a replay on recorded data. Without --scheduler, a Dask LocalCluster on this "
+        "machine runs them; with it, the cluster at that address. Rows are appended to "
+        "OUT/results.csv as tasks finish; run again to resume.",
+    )
+    swp.add_argument("sweep", help="the sweep file (YAML; see diagrams/sweep.py)")
+    swp.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://10.0.0.5:8786"
+    )
+    swp.add_argument(
+        "--workers",
+        type=int,
+        help="LocalCluster worker processes (default: the cores); 0 runs in this process",
+    )
+    swp.add_argument("--out", help="output folder (default results/sweeps/NAME)")
+    swp.add_argument(
+        "--retry-failed", action="store_true", help="run again the tasks recorded as failed"
+    )
+    swp.set_defaults(func=cmd_sweep)
     return parser
 
 
 def main(argv=None):
+    from diagrams.sweep import SweepError
     from models.errors import ScenarioError
     from systems.estimation.probe_log import ProbeLogError
     from systems.estimation.probing_data import ProbingDataError
@@ -526,6 +583,7 @@ def main(argv=None):
         RegistrationError,
         ReplayError,
         ScenarioError,
+        SweepError,
         FileNotFoundError,
     ) as err:
         print(f"palpate {args.command}: error: {err}", file=sys.stderr)

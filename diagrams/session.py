@@ -12,11 +12,46 @@ import numpy as np
 # SI inside; the summary speaks the paper's mm and degrees.
 MM = 1e-3
 
+# Where the map is scored in the summary: strategy probes after the initial
+# design (the paper's 100 EI probes came after 19).
+CHECKPOINTS = (20, 40, 60, 100)
+IOU_TARGET = 0.8
+
+# A process's scenarios already made, by name: (scenario, organ mesh, static
+# probe, ground truth). All are deterministic and take seconds to make; a
+# sweep worker runs many sessions on the same few scenarios.
+_WORLDS = {}
+
 
 def _peak_memory_mb():
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def scenario_world(scenario_name):
+    """(scenario, organ mesh, StaticProbe, ground truth) of a named scenario, made once a process.
+
+    The StaticProbe (posed contact queries, no Meshcat) serves the ground
+    truth and the quasistatic fidelity; it keeps no state between queries.
+
+    Raises:
+        ScenarioError: for an unknown scenario (naming the valid ones).
+    """
+    from diagrams.ground_truth import scenario_ground_truth
+    from diagrams.static_probe import StaticProbe
+    from models.scenarios import LoadScenario, organ_mesh
+    from models.world import populate_world
+
+    if scenario_name not in _WORLDS:
+        scenario = LoadScenario(scenario_name)
+        mesh = organ_mesh(scenario)
+        probe = StaticProbe(
+            lambda plant: populate_world(plant, scenario, mesh), scenario.probe.radius_m
+        )
+        truth = scenario_ground_truth(scenario, organ_C=mesh, probe=probe)
+        _WORLDS[scenario_name] = (scenario, mesh, probe, truth)
+    return _WORLDS[scenario_name]
 
 
 def run_session(
@@ -29,6 +64,7 @@ def run_session(
     meshcat_html=None,
     progress=True,
     deformation="affine",
+    figures=True,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
@@ -42,6 +78,8 @@ def run_session(
         meshcat_html: Where to write the meshcat recording, or None.
         progress: Show a progress bar with the live estimates.
         deformation: The CMU's depth model ("affine", or the paper's "linear").
+        figures: Write the maps and the registration view (PNG) and the
+            ground truth (CSV); a sweep's runs go without.
 
     Returns:
         (summary dict, as written to summary.json; list of what was written).
@@ -50,10 +88,14 @@ def run_session(
         ScenarioError: for an unknown scenario (naming the valid ones).
         ValueError: for a budget below 1.
     """
-    from diagrams.ground_truth import scenario_ground_truth
     from diagrams.station import MakePalpationStation, RunPalpation
-    from models.scenarios import X_CR, LoadScenario, organ_mesh
-    from systems.estimation.metrics import map_metrics, registration_rms
+    from models.scenarios import X_CR, LoadScenario
+    from systems.estimation.metrics import (
+        map_curve,
+        map_metrics,
+        probes_to_reach,
+        registration_rms,
+    )
     from systems.estimation.pose import pose_parameters_mm_deg
 
     scenario = LoadScenario(scenario_name)
@@ -74,7 +116,8 @@ def run_session(
         meshcat = Meshcat()
         look_at_organ(meshcat, X_WC(scenario)[:3, 3])
     t0 = time.perf_counter()
-    mesh = organ_mesh(scenario)
+    _, mesh, probe, truth = scenario_world(scenario_name)
+    t_truth = time.perf_counter() - t0
     station = MakePalpationStation(
         scenario,
         fidelity=fidelity,
@@ -84,10 +127,10 @@ def run_session(
         meshcat=meshcat,
         organ_C=mesh,
         deformation=deformation,
+        # A recording draws the posed probe: that one is the session's own.
+        static_probe=probe if meshcat is None else None,
     )
-    t_build = time.perf_counter() - t0
-    truth = scenario_ground_truth(scenario, organ_C=mesh, probe=station.static_probe)
-    t_truth = time.perf_counter() - t0 - t_build
+    t_build = time.perf_counter() - t0 - t_truth
     X_true = X_CR(scenario)
     estimator = station.estimator
     bar = progress_bar(n, f"{scenario_name} {fidelity} {strategy}", disable=not progress)
@@ -113,13 +156,20 @@ def run_session(
     if meshcat is not None:
         meshcat.StartRecording(frames_per_second=10.0, set_visualizations_while_recording=False)
     try:
-        records, estimate, simulator = RunPalpation(station, n, on_record=on_record)
+        records, estimate, simulator = RunPalpation(
+            station, n, on_record=on_record if progress else None
+        )
     finally:
         bar.close()
     t_run = time.perf_counter() - t0 - t_build - t_truth
     gp = estimate["planner"].gp
     mean = gp.predict(truth.grid)
     metrics = map_metrics(mean, truth.stiffness)
+    curve = map_curve(gp, estimate["gp_samples"], truth.grid, truth.stiffness, metrics.threshold)
+    write_curve(os.path.join(out, "curve.csv"), curve, estimate["gp_samples"])
+    n0 = min(scenario.n_initial, n)
+    after_design = [None if m is None else m.iou for m in curve[n0:]]
+    reached = probes_to_reach([None if m is None else m.iou for m in curve[n0 - 1 :]], IOU_TARGET)
     reg = estimate["registration"]
     points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
     contacts = np.array(
@@ -163,6 +213,18 @@ def run_session(
             "f1": metrics.f1,
             "stiff_threshold_N_per_m": metrics.threshold,
             "ground_truth_points": len(truth.grid),
+            # After c probes of the strategy past the initial design.
+            "initial_design": n0,
+            "after_design": {
+                str(c): None
+                if n0 + c > len(curve) or curve[n0 + c - 1] is None
+                else {k: getattr(curve[n0 + c - 1], k) for k in ("rmse", "iou", "f1")}
+                for c in CHECKPOINTS
+            },
+            # Strategy probes past the design until IoU first reached the
+            # target (0: at the design's end; None: not within the budget).
+            f"probes_to_iou_{IOU_TARGET}": None if reached is None else reached - 1,
+            "strategy_probes": len(after_design),
         },
         "aiming_miss_mm": {
             "median": float(np.median(missed)) if missed else None,
@@ -170,6 +232,8 @@ def run_session(
         },
         "timings_s": {
             "build": t_build,
+            # The scenario's mesh, static probe and ground truth (0 when this
+            # process had made them already).
             "ground_truth": t_truth,
             "simulate": t_run,
             "simulated": simulator.get_context().get_time(),
@@ -184,6 +248,10 @@ def run_session(
         },
         "peak_memory_mb": _peak_memory_mb(),
     }
+    outputs = ["probes.csv (written as it went)", "summary.json", "curve.csv"]
+    if not figures:
+        write_json(os.path.join(out, "summary.json"), summary)
+        return summary, outputs
     truth.to_csv(os.path.join(out, "ground_truth.csv"))
     from analysis.plots import save_map, save_registration_view
 
@@ -210,8 +278,7 @@ def run_session(
         points=contacts,
         order=True,
     )
-    outputs = ["probes.csv (written as it went)", "summary.json", "ground_truth.csv"]
-    outputs += ["ground_truth.png", "estimate.png"]
+    outputs += ["ground_truth.csv", "ground_truth.png", "estimate.png"]
     if reg is not None and len(contacts):
         save_registration_view(
             os.path.join(out, "registration.png"),
@@ -240,6 +307,16 @@ def run_session(
         outputs.append(f"the recording {meshcat_html}")
     write_json(os.path.join(out, "summary.json"), summary)
     return summary, outputs
+
+
+def write_curve(path, curve, gp_samples):
+    """The map's quality after each probe, as CSV (empty cells before the first sample)."""
+    keys = ("rmse", "iou", "f1", "precision", "recall")
+    with open(path, "w") as f:
+        f.write("probe,gp_samples," + ",".join(keys) + "\n")
+        for k, (m, count) in enumerate(zip(curve, gp_samples, strict=True), start=1):
+            values = ["" if m is None else f"{getattr(m, key):.6g}" for key in keys]
+            f.write(f"{k},{count}," + ",".join(values) + "\n")
 
 
 def write_json(path, data):

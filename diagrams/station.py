@@ -14,6 +14,7 @@ probe-log writer. Two fidelities probe the same tissue with the same sensor:
 The simulation ends when the probe budget is spent (a monitor).
 """
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -89,6 +90,7 @@ def MakePalpationStation(
     config=None,
     publish_period=0.1,
     deformation="affine",
+    static_probe=None,
 ):
     """Build the station for a scenario.
 
@@ -96,7 +98,10 @@ def MakePalpationStation(
         scenario: A ``Scenario``.
         fidelity: "dynamic" or "quasistatic".
         strategy: The estimator's strategy name.
-        seed: Seed of the strategy.
+        seed: Seed of the strategy's random choices; it also shifts the
+            sensor noise's seed (the scenario's own seed plus this), so
+            that on a noisy scenario each seed draws its own noise and
+            seed 0 draws the scenario's.
         log_path: The probe log, written as probes finish.
         meshcat: A Meshcat to draw the world on (the dynamic fidelity also
             draws the contact forces and pressure), or None.
@@ -104,6 +109,8 @@ def MakePalpationStation(
         config: A ``ProbingConfig`` (default: the paper's procedure).
         publish_period: Meshcat's publish period in simulated time, s.
         deformation: The CMU's depth model, "affine" or the paper's "linear".
+        static_probe: The quasistatic fidelity's ``StaticProbe`` of this
+            scenario, if already made (it keeps no state between queries).
 
     Returns:
         PalpationStation.
@@ -112,6 +119,8 @@ def MakePalpationStation(
         ValueError: for an unknown fidelity.
     """
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
+    scenario = dataclasses.replace(scenario, sensor=sensor)
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),
         surface=SurfaceModel(mesh),
@@ -123,7 +132,15 @@ def MakePalpationStation(
         deformation=deformation,
     )
     return MakeProbingStation(
-        scenario, estimator, fidelity, log_path, meshcat, mesh, config, publish_period
+        scenario,
+        estimator,
+        fidelity,
+        log_path,
+        meshcat,
+        mesh,
+        config,
+        publish_period,
+        static_probe,
     )
 
 
@@ -136,6 +153,7 @@ def MakeProbingStation(
     organ_C=None,
     config=None,
     publish_period=0.1,
+    static_probe=None,
 ):
     """The station's probing in either fidelity, with targets from a list or a system.
 
@@ -145,8 +163,8 @@ def MakeProbingStation(
             to compare the fidelities at the same points), or a target
             system such as the PalpationEstimator (see
             ``diagrams.probing.MakeProbingDiagram``).
-        fidelity, log_path, meshcat, organ_C, config, publish_period: As
-            for ``MakePalpationStation``.
+        fidelity, log_path, meshcat, organ_C, config, publish_period,
+            static_probe: As for ``MakePalpationStation``.
 
     Returns:
         PalpationStation (its ``estimator`` is None for a target list).
@@ -178,15 +196,18 @@ def MakeProbingStation(
             meshcat=meshcat,
             extra=probing.extra,  # one dict: run_probes writes its timings there
         )
-    return _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat)
-
-
-def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat):
-    probe = StaticProbe(
-        lambda plant: populate_world(plant, scenario, mesh),
-        scenario.probe.radius_m,
-        meshcat=meshcat,
+    return _make_quasistatic(
+        scenario, mesh, targets, estimator, config, log_path, meshcat, static_probe
     )
+
+
+def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat, probe):
+    if probe is None:
+        probe = StaticProbe(
+            lambda plant: populate_world(plant, scenario, mesh),
+            scenario.probe.radius_m,
+            meshcat=meshcat,
+        )
     config = scenario_probing_config(scenario, mesh, config)
     h = scenario.plant_config.time_step
     mesh_W = mesh.copy().apply_transform(X_WC(scenario))

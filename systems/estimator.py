@@ -53,6 +53,10 @@ class EstimatorState:
             "desired": [] if desired is None else [desired],
             # Wall time of each probe's update (fit, GP, CMU, next target), s.
             "latency_s": [],
+            # The GP's sample count after each probe (a failed probe adds
+            # none): the map after probe k is the GP on the first
+            # gp_samples[k - 1] samples.
+            "gp_samples": [],
             "seen": 0,
         }
         self._shared = False
@@ -202,6 +206,7 @@ class PalpationEstimator(LeafSystem):
             )
             if fit.valid and fit.slope_N_per_m > 0:
                 planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+        data["gp_samples"].append(planner.gp.n_samples_)
         self._register(data)
         desired = planner.next_target()
         reg = data["registration"]

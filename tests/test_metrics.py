@@ -72,3 +72,35 @@ def test_recall_curve_area():
     assert recall_curve_auc([0, 10, 20], [0, 1, 1]) == pytest.approx(0.75)
     with pytest.raises(ValueError, match="increase"):
         recall_curve_auc([0, 0], [0, 1])
+
+
+def test_map_curve_is_the_gp_after_each_probe():
+    from systems.estimation.gp import StiffnessGP
+    from systems.estimation.metrics import map_curve, probes_to_reach
+
+    rng = np.random.default_rng(4)
+    grid = rng.uniform(0, 0.02, size=(200, 2))
+    truth = np.where(grid[:, 0] > 0.01, 2000.0, 500.0)
+    X = rng.uniform(0, 0.02, size=(12, 2))
+    y = np.where(X[:, 0] > 0.01, 2000.0, 500.0)
+    gp = StiffnessGP()
+    for x, v in zip(X, y, strict=True):
+        gp.add(x, v)
+    # Probe 3 failed (no sample): the map after it is the map after probe 2.
+    counts = [0, 1, 2, 2, *range(3, 13)]
+    curve = map_curve(gp, counts, grid, truth)
+    assert curve[0] is None
+    assert curve[3] == curve[2]
+    final = map_metrics(gp.predict(grid), truth)
+    assert curve[-1].rmse == pytest.approx(final.rmse, rel=1e-9)
+    assert curve[-1].iou == pytest.approx(final.iou)
+    # More probes of a two-level map: the last map is better than the first.
+    assert curve[-1].rmse < curve[1].rmse
+    iou = [None if m is None else m.iou for m in curve]
+    k = probes_to_reach(iou, 0.5)
+    assert k is not None and iou[k - 1] >= 0.5 and all(v is None or v < 0.5 for v in iou[: k - 1])
+    assert probes_to_reach(iou, 1.01) is None
+    with pytest.raises(ValueError, match="sample counts must rise"):
+        map_curve(gp, [0, 2, 1], grid, truth)
+    with pytest.raises(ValueError, match="sample counts must rise"):
+        map_curve(gp, [13], grid, truth)

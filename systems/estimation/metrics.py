@@ -110,7 +110,7 @@ def map_metrics(estimate, truth, threshold=None):
     return MapMetrics(
         rmse=float(np.sqrt(np.mean((estimate - truth) ** 2))),
         threshold=thr,
-        iou=ratio(tp, tp + fp + fn),
+        iou=float(ratio(tp, tp + fp + fn)),
         precision=float(precision),
         recall=float(recall),
         f1=float(f1),
@@ -135,3 +135,57 @@ def recall_curve_auc(n_probes, recall):
         raise ValueError("probe counts must increase")
     area = np.sum(0.5 * (r[1:] + r[:-1]) * np.diff(n))
     return float(area / (n[-1] - n[0]))
+
+
+def map_curve(gp, sample_counts, grid, truth, threshold=None):
+    """The map's quality after each probe of a session, from its final GP.
+
+    The GP after probe k is the final GP's hyperparameters conditioned on
+    its first ``sample_counts[k]`` observations (probes are added in order;
+    a failed probe adds none), so the curve is what the estimator held,
+    without keeping a map per probe.
+
+    Args:
+        gp: The session's final ``StiffnessGP``.
+        sample_counts: (k,) the GP's sample count after each probe.
+        grid: (m, 2) points the truth is known at, m.
+        truth: (m,) true stiffness there, N/m.
+        threshold: Stiff-region threshold (default ``stiff_threshold(truth)``).
+
+    Returns:
+        A list of k ``MapMetrics``, None where the GP had no sample yet.
+
+    Raises:
+        ValueError: if a count is not in 0 .. the GP's samples, or decreases.
+    """
+    from systems.estimation.gp import StiffnessGP
+
+    counts = np.asarray(sample_counts, dtype=int).reshape(-1)
+    if counts.size and (
+        counts.min() < 0 or counts.max() > gp.n_samples_ or np.any(np.diff(counts) < 0)
+    ):
+        raise ValueError(
+            f"sample counts must rise from 0 to at most the GP's {gp.n_samples_} samples; "
+            f"got {counts.min()} .. {counts.max()}"
+        )
+    thr = stiff_threshold(truth) if threshold is None else float(threshold)
+    X, y = gp.X_train_, gp.y_train_
+    by_count = {}
+    curve = []
+    for n in counts:
+        if n == 0:
+            curve.append(None)
+            continue
+        if n not in by_count:
+            prefix = StiffnessGP(gp.length_scale, gp.sigma_f, gp.alpha, gp.normalize_y)
+            by_count[n] = map_metrics(prefix.fit(X[:n], y[:n]).predict(grid), truth, thr)
+        curve.append(by_count[n])
+    return curve
+
+
+def probes_to_reach(values, target):
+    """The 1-based count of the first value at or above ``target`` (None if never)."""
+    for k, v in enumerate(values, start=1):
+        if v is not None and v >= target:
+            return k
+    return None

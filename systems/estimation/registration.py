@@ -478,6 +478,7 @@ def cmu_register(
     unobservable_ratio=1e-9,
     seed_points=300,
     deformation="affine",
+    seed_iterations=30,
 ):
     """Register probed points to a CAD surface with the CMU.
 
@@ -509,6 +510,12 @@ def cmu_register(
             seed is refined on this many points spread evenly over the
             probes (they choose the basin), and the best is then refined on
             all of them: a multi-start costs the same at 30 probes or 300.
+        seed_iterations: With several seeds, iterations of each seed's
+            refinement (None: ``max_iterations``); the best seed is then
+            refined for up to ``max_iterations`` more. Thirty AA-ICP
+            iterations tell the basins apart: on the four scenarios'
+            119-probe sessions, 30 against 200 halved the multi-start's
+            time and the registration was no worse.
 
     Returns:
         RegistrationResult.
@@ -557,15 +564,18 @@ def cmu_register(
         sub = np.unique(np.linspace(0, len(P) - 1, seed_points).round().astype(int))
     best = None
     seed_rms = []
+    per_seed = max_iterations
+    if len(initial_guesses) > 1 and seed_iterations is not None:
+        per_seed = seed_iterations
     for k, T in enumerate(initial_guesses):
         T, residuals, normals, it, converged = _refine(
-            surface, P[sub], F[sub], c[sub], np.asarray(T, float), max_iterations, tolerance
+            surface, P[sub], F[sub], c[sub], np.asarray(T, float), per_seed, tolerance
         )
         rms = float(np.sqrt(np.mean(residuals**2)))
         seed_rms.append(rms)
         if best is None or rms < best[1]:
             best = (T, rms, residuals, normals, it, converged, k)
-    if len(sub) < len(P):
+    if len(sub) < len(P) or (per_seed < max_iterations and not best[5]):
         T, residuals, normals, it, converged = _refine(
             surface, P, F, c, best[0], max_iterations, tolerance
         )

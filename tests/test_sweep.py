@@ -1,0 +1,213 @@
+"""Sweeps on Dask: same results as serial runs, resume after a kill, failures
+recorded, bad sweep files refused before anything runs."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from diagrams.sweep import (
+    ResultsFile,
+    SweepError,
+    SweepTask,
+    load_sweep,
+    parse_sweep,
+    read_results,
+    result_columns,
+    run_sweep,
+)
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# 2 scenarios x 2 strategies x 2 seeds in the fast fidelity, a few probes
+# past the initial design (the registration starts at 10 usable probes).
+SMALL = {
+    "name": "small",
+    "scenarios": ["multimodal", "silicone_artery"],
+    "strategies": ["ei", "uniform"],
+    "seeds": 2,
+    "fidelity": "quasistatic",
+    "probes": 22,
+    "checkpoints": [1, 3],
+}
+# Columns that depend on where and when a task ran, not on what it computed.
+CIRCUMSTANCE = {"wall_s", "worker"}
+
+
+def write_sweep(path, data):
+    with open(path, "w") as f:
+        yaml.safe_dump(data, f)
+    return str(path)
+
+
+def same_numbers(a, b, rel=1e-9):
+    """Two result rows agree on everything they computed."""
+    for key in a:
+        if key in CIRCUMSTANCE:
+            continue
+        x, y = a[key], b[key]
+        try:
+            fx, fy = float(x), float(y)
+        except ValueError:
+            if x != y:
+                return f"{key}: {x!r} != {y!r}"
+            continue
+        if abs(fx - fy) > rel * max(abs(fx), abs(fy), 1e-12):
+            return f"{key}: {x} != {y}"
+    return None
+
+
+def by_id(rows):
+    return {r["task_id"]: r for r in rows}
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    """The small sweep run serially in this process, without Dask."""
+    out = tmp_path_factory.mktemp("serial")
+    sweep = parse_sweep(SMALL)
+    outcome = run_sweep(sweep, out, workers=0, progress=False)
+    assert outcome.ran == 8 and outcome.failed == 0
+    return by_id(read_results(outcome.results))
+
+
+def test_small_sweep_on_two_workers_equals_serial_and_records_a_failing_task(tmp_path, serial):
+    data = dict(SMALL, scenarios=[*SMALL["scenarios"], "no_such_organ"])
+    sweep = load_sweep(write_sweep(tmp_path / "sweep.yaml", data))
+    outcome = run_sweep(sweep, tmp_path / "out", workers=2, progress=False)
+    assert outcome.scheduler.startswith("tcp://127.0.0.1:")
+    assert (outcome.tasks, outcome.ran, outcome.failed) == (12, 12, 4)
+    rows = by_id(read_results(outcome.results))
+    assert len(rows) == 12
+    failed = [r for r in rows.values() if r["status"] == "failed"]
+    assert {r["target"] for r in failed} == {"no_such_organ"}
+    for r in failed:
+        assert "ScenarioError" in r["error"] and "no_such_organ" in r["error"]
+        assert "multimodal" in r["error"]  # the error lists the valid names
+    # The others ran on both workers and computed what the serial runs did.
+    assert len({r["worker"] for r in rows.values() if r["status"] == "ok"}) == 2
+    for task_id, expected in serial.items():
+        assert rows[task_id]["status"] == "ok"
+        assert same_numbers(rows[task_id], expected) is None, task_id
+        assert os.path.exists(tmp_path / "out" / rows[task_id]["out_dir"] / "summary.json")
+    # The uniform strategy's seeds differ (the seed is used, not ignored).
+    a, b = (serial[f"multimodal__quasistatic__uniform__p22__affine__s{k}"] for k in (0, 1))
+    assert a["map_rmse_N_per_m"] != b["map_rmse_N_per_m"]
+
+
+def test_killed_sweep_resumes_without_repeating_finished_tasks(tmp_path, serial):
+    path = write_sweep(tmp_path / "sweep.yaml", SMALL)
+    out = tmp_path / "out"
+    results = out / "results.csv"
+    command = [sys.executable, "-m", "diagrams.cli", "sweep", path, "--workers", "2"]
+    command += ["--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=REPO)
+    proc = subprocess.Popen(
+        command, cwd=REPO, env=env, start_new_session=True, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 300
+    try:
+        while time.monotonic() < deadline:
+            rows = read_results(results) if results.exists() else []
+            if len(rows) >= 2:
+                break
+            assert proc.poll() is None, "the sweep ended before it could be killed"
+            time.sleep(0.2)
+        else:
+            pytest.fail("no task finished within 300 s")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the client, the cluster and its workers
+        proc.wait()
+    before = by_id(read_results(results))
+    assert 2 <= len(before) < 8, "kill midway: some tasks done, some not"
+    stamps = {
+        task_id: os.path.getmtime(out / r["out_dir"] / "summary.json")
+        for task_id, r in before.items()
+    }
+    done = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"{8 - len(before)} run now" in done.stdout and f"{len(before)} already" in done.stdout
+    after = by_id(read_results(results))
+    assert sorted(after) == sorted(serial)
+    with open(results) as f:
+        assert len(list(csv.reader(f))) == 1 + 8  # each task once: none repeated
+    for task_id, r in before.items():
+        assert after[task_id] == r  # the same row, worker and wall time included
+        assert os.path.getmtime(out / r["out_dir"] / "summary.json") == stamps[task_id]
+    for task_id, expected in serial.items():
+        assert same_numbers(after[task_id], expected) is None, task_id
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"strategies": ["ei", "thompson"]}, "strategies"),
+        ({"strategies": None}, "strategies"),
+        ({"seeds": -1}, "seeds"),
+        ({"seeds": [0, 0]}, "seeds"),
+        ({"fidelity": "fast"}, "fidelity"),
+        ({"probes": "many"}, "probes"),
+        ({"checkpoints": [40, 20]}, "checkpoints"),
+        ({"iou_target": 1.5}, "iou_target"),
+        ({"deformation": "cubic"}, "deformation"),
+        ({"scenarios": None}, "scenarios"),
+        ({"seed": 3}, "seed"),
+    ],
+)
+def test_invalid_sweep_file_fails_before_any_task_naming_the_field(tmp_path, change, field):
+    data = {k: v for k, v in {**SMALL, **change}.items() if v is not None}
+    path = write_sweep(tmp_path / "bad.yaml", data)
+    with pytest.raises(SweepError, match=f"field '{field}'"):
+        load_sweep(path)
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "diagrams.cli", "sweep", path, "--out", str(out)],
+        cwd=REPO,
+        env=dict(os.environ, PYTHONPATH=REPO),
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2
+    assert f"field '{field}'" in done.stderr
+    assert not out.exists()  # nothing started, nothing written
+
+
+def test_not_a_mapping_and_missing_file_are_refused(tmp_path):
+    path = tmp_path / "list.yaml"
+    path.write_text("- ei\n- ucb\n")
+    with pytest.raises(SweepError, match="mapping of fields"):
+        load_sweep(str(path))
+    with pytest.raises(SweepError, match="no sweep file"):
+        load_sweep(str(tmp_path / "absent.yaml"))
+
+
+def test_tasks_are_every_combination_with_unique_ids():
+    sweep = parse_sweep(dict(SMALL, datasets=["whole_region_model_v2"], fidelity=["quasistatic"]))
+    tasks = sweep.tasks()
+    assert len(tasks) == 2 * 2 * 2 + 1 * 2 * 2
+    assert len({t.task_id for t in tasks}) == len(tasks)
+    replay = [t for t in tasks if t.kind == "dataset"]
+    assert {t.fidelity for t in replay} == {"replay"}
+    assert parse_sweep(dict(SMALL, seeds=[3, 7])).seeds == [3, 7]
+
+
+def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):
+    columns = result_columns([20, 40], 0.8)
+    path = tmp_path / "results.csv"
+    results = ResultsFile(str(path), columns)
+    task = SweepTask("scenario", "multimodal", "ei", 0, "quasistatic", 22)
+    results.append({"task_id": task.task_id, "status": "ok", "map_iou": 0.5})
+    with open(path, "a") as f:
+        f.write("cut_task,scenario,multi")  # the kill came mid-line
+    reopened = ResultsFile(str(path), columns)
+    assert list(reopened.rows) == [task.task_id]
+    assert reopened.rows[task.task_id]["map_iou"] == "0.5"
+    with open(path) as f:
+        assert "cut_task" not in f.read()  # appends start on a clean line
+    with pytest.raises(SweepError, match="other columns"):
+        ResultsFile(str(path), result_columns([20, 60], 0.8))
