@@ -524,13 +524,18 @@ def read_results(path):
 
 @dataclass
 class SweepOutcome:
-    """What a sweep did: tasks run now, skipped as finished, failed; its wall time."""
+    """What a sweep did: tasks run now, skipped as finished, failed; its times.
+
+    ``wall_s`` is the whole call; ``run_s`` from the first task's submission
+    to the last result (the cluster's start and stop left out).
+    """
 
     tasks: int
     ran: int
     skipped: int
     failed: int
     wall_s: float
+    run_s: float
     results: str
     scheduler: str
 
@@ -585,12 +590,15 @@ def run_sweep(
         bar.set_postfix_str(f"failed {failed}")
 
     address = "this process"
+    clock = {}
     try:
         if workers == 0 and scheduler is None:
+            clock["start"] = time.perf_counter()
             for task in todo:
                 finish(runner(task, *args))
+            clock["end"] = time.perf_counter()
         elif todo:
-            address = _run_distributed(todo, args, scheduler, workers, runner, finish)
+            address = _run_distributed(todo, args, scheduler, workers, runner, finish, clock)
     finally:
         bar.close()
     return SweepOutcome(
@@ -599,12 +607,13 @@ def run_sweep(
         skipped=len(tasks) - len(todo),
         failed=failed,
         wall_s=time.perf_counter() - t0,
+        run_s=clock.get("end", 0.0) - clock.get("start", 0.0),
         results=results.path,
         scheduler=address,
     )
 
 
-def _run_distributed(todo, args, scheduler, workers, runner, finish):
+def _run_distributed(todo, args, scheduler, workers, runner, finish, clock):
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -625,6 +634,7 @@ def _run_distributed(todo, args, scheduler, workers, runner, finish):
         client = Client(scheduler)
     address = client.scheduler.address
     try:
+        clock["start"] = time.perf_counter()
         futures = {}
         for task in todo:
             future = client.submit(runner, task, *args, key=f"palpate-{task.task_id}", pure=False)
@@ -638,6 +648,7 @@ def _run_distributed(todo, args, scheduler, workers, runner, finish):
                 row["error"] = f"{type(err).__name__}: {err}".replace("\n", " ")
             finish(row)
             future.release()
+        clock["end"] = time.perf_counter()
     finally:
         client.close()
         if cluster is not None:

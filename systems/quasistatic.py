@@ -14,8 +14,9 @@ tissue, at zero velocity, one probe per update event:
 3. "retreat and re-approach along the normal to the zero-force contact":
    the point on the line through the contact along n where the normal
    force falls to the touch threshold (with a noisy sensor, the guarded
-   re-approach is replayed sample by sample: the first 3-sample mean over
-   the threshold, 4 sigma of that mean, marks the touch);
+   re-approach is replayed sample by sample, as the sequencer runs it: on
+   until the 3-sample mean stands out of the noise, and the touch is the
+   onset of a fit to the whole approach, ``systems.estimation.touch``);
 4. 10 steps of 0.3 mm along -n, each posed exactly (no servo deflection),
    recording the measured position and force.
 
@@ -37,6 +38,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.optimize import brentq
 
 from systems.estimation.probe_log import ProbeRecord
+from systems.estimation.touch import touch_onset
 
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -275,9 +277,12 @@ class QuasistaticProber(LeafSystem):
         """The guarded re-approach with a noisy sensor, sample by sample.
 
         The probe advances ``touch_speed * sample_period`` per sample from
-        free space; the touch is the first 3-sample mean of the noisy normal
-        force over the threshold (the sequencer's rule). The true force
-        between posed knots 0.1 mm apart is interpolated linearly.
+        ``retreat_m`` outside the surface; as in the sequencer, it presses
+        on until the 3-sample mean of the noisy normal force passes
+        ``touch_fit_extra`` times the touch threshold, and the touch is the
+        onset of the fit to all of the approach's samples
+        (``systems.estimation.touch``). The true force between posed knots
+        0.1 mm apart is interpolated linearly.
         """
         c = self._c
         knots = {}
@@ -291,12 +296,15 @@ class QuasistaticProber(LeafSystem):
             w = (u - a) / 1e-4
             return (1 - w) * knots[a] + w * knots[b]
 
-        u = u_touch + 3 * self._touch_step
-        window = []
+        u_start = u_touch + max(c.retreat_m, 3 * self._touch_step)
+        u = u_start
+        window, advance, forces = [], [], []
         while u > -10e-3:
             sample = true_force(u) + bias + c.force_noise_N * rng.standard_normal()
+            advance.append(u_start - u)
+            forces.append(sample)
             window = (window + [sample])[-3:]
-            if len(window) == 3 and np.mean(window) > self._touch:
-                return u
+            if len(window) == 3 and np.mean(window) > self._touch * c.touch_fit_extra:
+                return u_start - touch_onset(advance, forces, c.touch_onset_power)
             u -= self._touch_step
         return None

@@ -26,6 +26,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from systems.control import HYBRID_MODE, POSITION_MODE
 from systems.estimation.probe_log import ProbeRecord
+from systems.estimation.touch import touch_onset
 
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -48,6 +49,15 @@ class ProbingConfig:
     # ... and the normal force that marks the touch (raised above the
     # sensor's noise by the sequencer), N.
     touch_force_N: float = 0.0005
+    # ... and, under sensor noise, how the touch is told: the probe presses
+    # on until the force's 3-sample mean passes this multiple of the raised
+    # threshold, and the touch is the onset of a fit to the whole
+    # re-approach, f = f0 + a max(0, s - s0)^p (systems.estimation.touch),
+    # with p the contact law's exponent near the touch (2: Drake's
+    # hydroelastic ball; 1.5: Hertz). The threshold alone reads the touch
+    # about 0.9 mm in at 0.1 N of noise; the fit, within 0.05 mm.
+    touch_fit_extra: float = 2.0
+    touch_onset_power: float = 2.0
     # Step 4: the depth steps along -n from the touch, m, and their number.
     step_m: float = 0.3e-3
     n_steps: int = 10
@@ -89,7 +99,7 @@ class SequencerState(dict):
     only the lists that grow.
     """
 
-    _GROWING = ("positions", "forces", "times", "f_window")
+    _GROWING = ("positions", "forces", "times", "f_window", "approach_s", "approach_f")
 
     def __deepcopy__(self, memo):
         new = SequencerState(self)
@@ -132,6 +142,8 @@ class ProbeSequencer(LeafSystem):
         c = self._c
         # A touch must stand out of the noise: 4 sigma of a 3-sample mean.
         self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(3))
+        # Without noise the tiny threshold is the touch; with it, the fit.
+        self._touch_extra = c.touch_fit_extra if c.force_noise_N > 0 else 1.0
         self._settle_tol = max(c.contact_tolerance_N, 3 * c.force_noise_N / np.sqrt(10))
         # A measured position is "there" within 3 sigma of its noise (3-D).
         self._position_tol = 3 * np.sqrt(3) * c.position_noise_m
@@ -188,6 +200,10 @@ class ProbeSequencer(LeafSystem):
                 "move_time": 0.0,
                 "n_sum": 0,
                 "f_window": [],
+                # The armed re-approach's samples: advance along -n (of the
+                # set point, m) and normal force, N.
+                "approach_s": [],
+                "approach_f": [],
                 "step": 0,
                 "positions": [],
                 "forces": [],
@@ -295,6 +311,7 @@ class ProbeSequencer(LeafSystem):
                 s["start"] = p.copy()
                 s["f_window"] = []
                 s["armed"] = False
+                s["approach_s"], s["approach_f"] = [], []
         elif phase == "reapproach":
             # Step 3: re-approach along the normal "to the zero-force contact".
             n = s["normal"]
@@ -309,8 +326,15 @@ class ProbeSequencer(LeafSystem):
                 # the ball slid, a late first touch): back off along n at the
                 # touch speed until free, then come back.
                 s["start"] = s["start"] + 2 * c.touch_speed_m_per_s * self._h * n
-            if s["armed"] and full and np.mean(window) > self._touch:
+            if s["armed"]:
+                s["approach_s"].append(-float(np.dot(s["setpoint"], n)))
+                s["approach_f"].append(window[-1])
+            if s["armed"] and full and np.mean(window) > self._touch * self._touch_extra:
                 s["touch"] = p.copy()
+                if self._touch_extra > 1 and len(s["approach_s"]) >= 4:
+                    onset = touch_onset(s["approach_s"], s["approach_f"], c.touch_onset_power)
+                    # Back along n from here by how far past the onset the press went.
+                    s["touch"] = p + (s["approach_s"][-1] - onset) * n
                 self._enter(s, "steps", t)
                 s["step"] = 1
                 s["setpoint"] = s["touch"] - c.step_m * n

@@ -87,13 +87,17 @@ def test_a_noisy_sensor_is_seeded_and_its_touch_stands_out_of_the_noise():
     c = probe_once(tissue, cfg, seed=5)
     np.testing.assert_array_equal(a.forces, b.forces)
     assert not np.array_equal(a.forces, c.forces)
-    # The touch is where a 3-sample mean passes 4 sigma / sqrt(3) = 0.23 N:
-    # about sqrt(0.23 / k) = 1.5 mm deep, give or take the noise.
-    for rec in (a, c):
-        depth = -(rec.contact_point - tissue.p0) @ tissue.n
-        assert 0.8e-3 < depth < 2.2e-3
+    # A 3-sample mean passes 4 sigma / sqrt(3) = 0.23 N about sqrt(0.23 / k)
+    # = 1.5 mm deep; the touch is the onset fitted to the whole approach,
+    # at the surface give or take the noise (the position's 0.3 mm among it).
+    depths = []
+    for seed in range(20):
+        rec = probe_once(tissue, cfg, seed=seed)
+        depths.append(-(rec.contact_point - tissue.p0) @ tissue.n)
         # The hold's 25 samples fix the normal to a few degrees.
         assert np.degrees(np.arccos(rec.normal @ tissue.n)) < 5.0
+    assert abs(np.mean(depths)) < 0.25e-3
+    assert np.max(np.abs(depths)) < 1.2e-3
 
 
 def test_in_a_diagram_one_probe_per_event_with_the_target_read_each_time():
