@@ -61,7 +61,7 @@ def _timed_sweep(sweep, out, workers, warm_scenario=None, runner=None):
         outcome = run_sweep(
             sweep, out, scheduler=cluster.scheduler_address, progress=False, **_runner(runner)
         )
-    outcome.extra = {"cluster_start_s": startup, "warm_s": warm}
+    outcome.extra.update(cluster_start_s=startup, warm_s=warm)
     return outcome
 
 

@@ -55,6 +55,15 @@ PAPER_CMU = {
     4: (5.78, 6.4, -13.04, 11.84, -5.50, 8.66, 0.74),
 }
 RMS_TARGET_MM = 0.5
+# The stiff region found (IoU >= 0.8) within this many probes after the design.
+PROBES_TARGET = 60
+# The strategy statistics: a sweep's table (analysis/sweep_report.py) here.
+STRATEGIES_DIR = "strategies"
+STRATEGIES_COMMAND = (
+    "palpate sweep analysis/sweeps/strategies.yaml --out results/sweeps/strategies && "
+    "cp results/sweeps/strategies/results.csv analysis/paper/strategies/ && "
+    "python -m analysis.sweep_report analysis/paper/strategies/results.csv"
+)
 
 
 def linear_model_registration(name, log_path):
@@ -215,6 +224,49 @@ def figure_8(path, log_path):
     plt.close(fig)
 
 
+def strategy_section(folder):
+    """The report's strategy statistics, from the sweep table in ``folder`` (if there)."""
+    table_md = os.path.join(folder, "table.md")
+    table_json = os.path.join(folder, "table.json")
+    lines = ["", "## Strategy statistics over seeds", ""]
+    if not (os.path.exists(table_md) and os.path.exists(table_json)):
+        return lines + [f"Not yet run here: `{STRATEGIES_COMMAND}`."]
+    with open(table_md) as f:
+        table = f.read().strip()
+    with open(table_json) as f:
+        groups = json.load(f)
+    runs = sum(g["runs"] for g in groups)
+    failed = sum(g["failed"] for g in groups)
+    lines += [
+        f"{runs} runs ({failed} failed) of `analysis/sweeps/strategies.yaml`: five strategies on",
+        "the four scenarios (quasistatic fidelity) and replayed on the two recorded probing",
+        "sets, 20 seeds each, 19 + 100 probes. Mean [95% Student-t interval] over the seeds;",
+        "@N is after N strategy probes past the 19-probe design. The seed drives the",
+        "strategy's random choices and the sensor noise (Example 2's); a deterministic",
+        "strategy on a noise-free scenario gives one run for every seed (no interval). The",
+        "recorded sets have no true pose: no registration RMS. Made by",
+        f"`{STRATEGIES_COMMAND}`; the curves are `{STRATEGIES_DIR}/curves.png`.",
+        "",
+        table,
+        "",
+        f"Against the target (EI finds the stiff region, IoU 0.8, within {PROBES_TARGET} probes",
+        "after the design; the paper used 100):",
+        "",
+    ]
+    key = next(k for k in groups[0] if k.startswith("probes_to_iou_"))
+    for g in groups:
+        if g["strategy"] != "ei":
+            continue
+        m, lo, hi = g[key]
+        reached = f"{g['reached']}/{g['ok']} runs reached it"
+        if g["reached"] == 0:
+            lines.append(f"- {g['target']}: not reached within 100 probes ({reached}).")
+            continue
+        met = "met" if g["reached"] == g["ok"] and hi <= PROBES_TARGET else "missed"
+        lines.append(f"- {g['target']}: {m:.1f} probes [{lo:.1f}, {hi:.1f}], {reached}: {met}.")
+    return lines
+
+
 def write_report(path, table, summaries, fig2, fidelity):
     """The markdown report: the table, the figures, the differences from the paper."""
     lines = [
@@ -286,6 +338,7 @@ def write_report(path, table, summaries, fig2, fidelity):
             f"- {name}, {strategy}: IoU {m['iou']:.2f}, map RMSE {m['rmse_N_per_m']:.0f} N/m"
             for name, strategy, m in fig2
         ]
+    lines += strategy_section(os.path.join(os.path.dirname(path), STRATEGIES_DIR))
     lines += [
         "",
         "## Differences from the paper, and why",

@@ -538,6 +538,7 @@ class SweepOutcome:
     run_s: float
     results: str
     scheduler: str
+    extra: dict = field(default_factory=dict)
 
 
 def run_sweep(
