@@ -44,6 +44,8 @@ STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
 FIDELITIES = ("dynamic", "quasistatic")
 DEFORMATIONS = ("affine", "linear")
 RESULTS_FILE = "results.csv"
+# How long to try to reach a given scheduler before giving up, s.
+CONNECT_TIMEOUT_S = 20
 DATASET_INITIAL = 19  # the paper's initial design, also on recorded data
 DATASET_PROBES = 119
 FIELDS = (
@@ -628,11 +630,19 @@ def _run_distributed(todo, args, scheduler, workers, runner, finish, clock):
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as err:
+            raise SweepError(
+                f"could not reach a Dask scheduler at {scheduler!r} within "
+                f"{CONNECT_TIMEOUT_S} s ({type(err).__name__}: {err}): start one with "
+                "`dask scheduler` and workers with `dask worker ADDRESS`, or leave out "
+                "--scheduler to run on this machine"
+            ) from err
     address = client.scheduler.address
     try:
         clock["start"] = time.perf_counter()

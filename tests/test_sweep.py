@@ -211,3 +211,30 @@ def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_p
         assert "cut_task" not in f.read()  # appends start on a clean line
     with pytest.raises(SweepError, match="other columns"):
         ResultsFile(str(path), result_columns([20, 60], 0.8))
+
+
+def test_a_given_scheduler_runs_the_tasks_and_an_unreachable_one_is_named(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from analysis.bench_sweep import noop_task
+    from diagrams import sweep as sweep_module
+
+    sweep = parse_sweep(dict(SMALL, scenarios=["noop"], seeds=6))
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+    ) as cluster:
+        outcome = run_sweep(
+            sweep,
+            tmp_path / "out",
+            scheduler=cluster.scheduler_address,
+            progress=False,
+            runner=noop_task,
+        )
+    assert outcome.scheduler == cluster.scheduler_address
+    assert (outcome.ran, outcome.failed) == (12, 0)
+    assert len(read_results(outcome.results)) == 12
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT_S", 2)
+    with pytest.raises(
+        SweepError, match="could not reach a Dask scheduler at 'tcp://127.0.0.1:9'"
+    ):
+        run_sweep(sweep, tmp_path / "other", scheduler="tcp://127.0.0.1:9", progress=False)

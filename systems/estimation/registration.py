@@ -514,8 +514,11 @@ def cmu_register(
             refinement (None: ``max_iterations``); the best seed is then
             refined for up to ``max_iterations`` more. Thirty AA-ICP
             iterations tell the basins apart: on the four scenarios'
-            119-probe sessions, 30 against 200 halved the multi-start's
-            time and the registration was no worse.
+            119-probe quasistatic sessions (EI, seed 0), 30 against 200 cut
+            the probing-and-estimation time from 27, 30, 24 and 14 s to 14,
+            20, 14 and 9 s; the registration RMS went from 0.52, 2.23, 0.32
+            and 0.13 mm to 0.18, 1.26, 0.16 and 0.14 mm (the sessions'
+            probes differ too: the registration aims them).
 
     Returns:
         RegistrationResult.
