@@ -199,3 +199,23 @@ def test_a_steep_flank_is_probed_along_its_normal():
     p_true, n_true = closest_surface(mesh_W, r.contact_point)
     assert np.degrees(np.arccos(np.clip(r.normal @ n_true, -1, 1))) < 2.0
     assert np.linalg.norm(r.contact_point - p_true) < 0.3e-3
+
+
+def test_under_sensor_noise_the_touch_is_found_at_the_surface():
+    # Example 2's sensor (0.1 N, 0.3 mm): a threshold that stands out of the
+    # noise is crossed about 0.9 mm into the tissue; the onset fitted to the
+    # re-approach is at the surface, give or take the position noise.
+    s = LoadScenario("multimodal_noisy")
+    assert s.sensor.force_noise_N == pytest.approx(0.1)
+    from systems.estimation.domain import RegionOfInterest
+
+    targets = RegionOfInterest(s.roi_xy_m).initial_design(n_interior=2)
+    records, probing, mesh = probe_and_check(s, targets)
+    mesh_W = mesh.copy().apply_transform(X_WC(s))
+    depths = []
+    for r in records:
+        assert r.status in ("ok", "force_limit"), r.note
+        p, n = closest_surface(mesh_W, r.contact_point)
+        depths.append(float((p - r.contact_point) @ n))  # > 0: inside the surface
+    assert abs(np.mean(depths)) < 0.35e-3, np.round(np.array(depths) * 1e3, 2)
+    assert np.max(np.abs(depths)) < 1.0e-3
