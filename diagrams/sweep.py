@@ -32,6 +32,7 @@ A sweep file (YAML)::
 """
 
 import csv
+import itertools
 import math
 import numbers
 import os
@@ -116,38 +117,27 @@ class Sweep:
 
     def tasks(self):
         """Every combination, in a fixed order (the table's)."""
-        tasks = []
-        for scenario in self.scenarios:
-            for fidelity in self.fidelities:
-                for probes in self.probes:
-                    for strategy in self.strategies:
-                        for seed in self.seeds:
-                            tasks.append(
-                                SweepTask(
-                                    "scenario",
-                                    scenario,
-                                    strategy,
-                                    seed,
-                                    fidelity,
-                                    probes,
-                                    self.deformation,
-                                )
-                            )
-        for dataset in self.datasets:
-            for probes in self.probes:
-                for strategy in self.strategies:
-                    for seed in self.seeds:
-                        tasks.append(
-                            SweepTask(
-                                "dataset",
-                                dataset,
-                                strategy,
-                                seed,
-                                "replay",
-                                DATASET_PROBES if probes is None else probes,
-                                self.deformation,
-                            )
-                        )
+        grid = list(itertools.product(self.probes, self.strategies, self.seeds))
+        tasks = [
+            SweepTask("scenario", target, strategy, seed, fidelity, probes, self.deformation)
+            for target, fidelity in itertools.product(self.scenarios, self.fidelities)
+            for probes, strategy, seed in itertools.product(
+                self.probes, self.strategies, self.seeds
+            )
+        ]
+        tasks += [
+            SweepTask(
+                "dataset",
+                target,
+                strategy,
+                seed,
+                "replay",
+                DATASET_PROBES if probes is None else probes,
+                self.deformation,
+            )
+            for target in self.datasets
+            for probes, strategy, seed in grid
+        ]
         return tasks
 
     def columns(self):

@@ -187,9 +187,10 @@ def test_not_a_mapping_and_missing_file_are_refused(tmp_path):
 
 
 def test_tasks_are_every_combination_with_unique_ids():
-    sweep = parse_sweep(dict(SMALL, datasets=["whole_region_model_v2"], fidelity=["quasistatic"]))
+    datasets = ["whole_region_model_v2", "pig_liver_20150826_region1"]
+    sweep = parse_sweep(dict(SMALL, datasets=datasets, fidelity=["quasistatic", "dynamic"]))
     tasks = sweep.tasks()
-    assert len(tasks) == 2 * 2 * 2 + 1 * 2 * 2
+    assert len(tasks) == 2 * 2 * 2 * 2 + 2 * 2 * 2
     assert len({t.task_id for t in tasks}) == len(tasks)
     replay = [t for t in tasks if t.kind == "dataset"]
     assert {t.fidelity for t in replay} == {"replay"}
