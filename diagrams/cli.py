@@ -414,8 +414,11 @@ def cmd_sweep(args):
         f"and {outcome.skipped} already done, {outcome.failed} failed, in "
         f"{outcome.wall_s:.1f} s; results in {outcome.results}"
     )
-    print(f"table and curves: python -m analysis.sweep_report {outcome.results}")
-    return 0
+    from analysis import sweep_report
+
+    # The table and curves, as `python -m analysis.sweep_report` makes them
+    # from the results file (also for a sweep run elsewhere).
+    return sweep_report.main([outcome.results])
 
 
 def make_parser():

@@ -132,6 +132,9 @@ def test_killed_sweep_resumes_without_repeating_finished_tasks(tmp_path, serial)
     done = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"{8 - len(before)} run now" in done.stdout and f"{len(before)} already" in done.stdout
+    # The final table and figure, made from the results file.
+    assert "| multimodal | quasistatic | ei | 2 (0) |" in done.stdout
+    assert (out / "table.md").exists() and (out / "curves.png").exists()
     after = by_id(read_results(results))
     assert sorted(after) == sorted(serial)
     with open(results) as f:
