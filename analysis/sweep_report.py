@@ -101,12 +101,20 @@ def figure(rows, path, target_value):
     panels = list(dict.fromkeys((r["target"], r["fidelity"]) for r in rows))
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     colors = dict(zip(strategies, plt.cm.tab10.colors, strict=False))
+    # Three panels a row; each panel an IoU plot above an RMSE plot.
+    ncols = min(3, len(panels))
+    nrows = 2 * int(np.ceil(len(panels) / ncols))
     fig, axes = plt.subplots(
-        2, len(panels), figsize=(3.6 * len(panels), 6.5), dpi=110, squeeze=False
+        nrows, ncols, figsize=(3.8 * ncols, 3.1 * nrows), dpi=110, squeeze=False
     )
+    for j in range(len(panels), ncols * nrows // 2):  # the last row's unused places
+        row, col = 2 * (j // ncols), j % ncols
+        axes[row, col].set_visible(False)
+        axes[row + 1, col].set_visible(False)
     for j, (target, fidelity) in enumerate(panels):
+        row, col = 2 * (j // ncols), j % ncols
         for i, key in enumerate(("iou_curve", "rmse_curve")):
-            ax = axes[i, j]
+            ax = axes[row + i, col]
             for strategy in strategies:
                 curves = [
                     _curve(r[key])
