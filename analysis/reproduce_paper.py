@@ -262,8 +262,17 @@ def strategy_section(folder):
         if g["reached"] == 0:
             lines.append(f"- {g['target']}: not reached within 100 probes ({reached}).")
             continue
-        met = "met" if g["reached"] == g["ok"] and hi <= PROBES_TARGET else "missed"
-        lines.append(f"- {g['target']}: {m:.1f} probes [{lo:.1f}, {hi:.1f}], {reached}: {met}.")
+        if g["reached"] < g["ok"]:
+            verdict = f"missed: {g['ok'] - g['reached']} runs never reached it"
+        elif m > PROBES_TARGET:
+            verdict = f"missed by {m - PROBES_TARGET:.1f} probes on the mean"
+        elif hi > PROBES_TARGET:
+            verdict = "met on the mean; the interval reaches past it"
+        else:
+            verdict = "met"
+        lines.append(
+            f"- {g['target']}: {m:.1f} probes [{lo:.1f}, {hi:.1f}], {reached}: {verdict}."
+        )
     return lines
 
 
@@ -362,13 +371,20 @@ def write_report(path, table, summaries, fig2, fidelity):
         "  15 degrees about each axis and shifted by 10 mm in the ROI's plane.",
         "- Ground truth: the probe posed at the paper's 10 depths along the true normal at",
         "  every grid point (a 2 mm grid), where the paper probed a grid with the robot.",
-        "- Why Example 2 misses: under 0.1 N noise the re-approach can only tell a touch",
-        "  at 4 sigma of a 3-sample mean, 0.23 N, about 0.9 mm into the tissue (0.92 mm on",
-        "  average over its probes, against 0.12 mm without noise). Both depth models",
-        "  count depth from that touch, so the points sit about that much too shallow:",
-        "  the table's z error. Extrapolating each probe's force to zero with a power law",
-        "  (tried: F^(1/m) linear in depth) was unbiased on average but too noisy per",
-        "  probe and made the registration worse; not adopted.",
+        "- Example 2's touch: under 0.1 N noise a touch must stand out of the noise (4 sigma",
+        "  of a 3-sample mean, 0.23 N), and a ball on this tissue is then about 0.85 mm in;",
+        "  every depth counted from it was short by that (the z error of earlier runs). The",
+        "  touch is now the onset of a fit to the whole re-approach, f = f0 + a max(0, s -",
+        "  s0)^2 (`systems.estimation.touch`): within 0.1 mm of the surface on average.",
+        "- Why Example 2 still misses: what is left is the noise itself. The residual, about",
+        "  0.55 mm, is the 0.3 mm position noise in three axes; the ROI's condition number",
+        "  is about 900, so in-plane translation trades against tilt along a flat valley of",
+        "  the CMU's cost, and each probe's errors (its normal from the hold, its line fit)",
+        "  are shared by its 10 samples. Where along the valley the estimate ends depends",
+        "  on the draw: over 20 seeds (the strategy table) EI's registration RMS is",
+        "  about 1.2 mm, uniform sampling's about 0.9 mm, against 0.24 to 0.33 mm on the",
+        "  noise-free examples. Registering the ball centres to the CAD surface offset by",
+        "  the radius (no measured normal in the point) was tried offline and was worse.",
         "- Example 4's ROI on the liver lobe is gently curved and EI gathers its probes",
         "  over the inclusion, so in-plane rotation and translation are weakly fixed",
         "  (condition number above 4000). With every multi-start seeded around the",
