@@ -276,6 +276,22 @@ def strategy_section(folder):
     return lines
 
 
+def _example2_tail(summaries):
+    """Where Table II's Example 2 session fell, in the report's words."""
+    s = summaries.get(2)
+    if not s or s.get("registration_rms_mm") is None:
+        return []
+    est, true = s["estimated_parameters"], s["true_parameters"]
+    d = {k: est[k] - true[k] for k in NAMES}
+    return [
+        f"  Table II's session (seed 0) came out at {s['registration_rms_mm']:.2f} mm: x off by",
+        f"  {d['x_mm']:+.2f} mm and y by {d['y_mm']:+.2f} mm against {d['theta_x_deg']:+.2f} and",
+        f"  {d['theta_y_deg']:+.2f} degrees of tilt, at a residual of "
+        f"{s['registration_residual_mm']:.2f} mm (condition number",
+        f"  {s['registration_condition_number']:.0f}).",
+    ]
+
+
 def write_report(path, table, summaries, fig2, fidelity):
     """The markdown report: the table, the figures, the differences from the paper."""
     lines = [
@@ -384,7 +400,9 @@ def write_report(path, table, summaries, fig2, fidelity):
         "  on the draw: over 20 seeds (the strategy table) EI's registration RMS is",
         "  about 1.2 mm, uniform sampling's about 0.9 mm, against 0.24 to 0.33 mm on the",
         "  noise-free examples. Registering the ball centres to the CAD surface offset by",
-        "  the radius (no measured normal in the point) was tried offline and was worse.",
+        "  the radius (no measured normal in the point), or adding the measured normals to",
+        "  Arun's step, were tried offline on the sweep's probe logs and were worse.",
+        *_example2_tail(summaries),
         "- Example 4's ROI on the liver lobe is gently curved and EI gathers its probes",
         "  over the inclusion, so in-plane rotation and translation are weakly fixed",
         "  (condition number above 4000). With every multi-start seeded around the",
