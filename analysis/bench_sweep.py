@@ -22,7 +22,7 @@ import sys
 import time
 
 from diagrams.session import scenario_world, write_json
-from diagrams.sweep import parse_sweep, run_sweep
+from diagrams.sweep import local_cluster, parse_sweep, run_sweep
 
 
 def noop_task(task, out_root, checkpoints, iou_target):
@@ -42,20 +42,10 @@ def _timed_sweep(sweep, out, workers, warm_scenario=None, runner=None):
         if warm_scenario:
             scenario_world(warm_scenario)
         return run_sweep(sweep, out, workers=0, progress=False, **_runner(runner))
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
     t0 = time.perf_counter()
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with local_cluster(workers) as cluster, Client(cluster) as client:
         startup = time.perf_counter() - t0
         t1 = time.perf_counter()
         if warm_scenario:

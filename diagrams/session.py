@@ -168,7 +168,6 @@ def run_session(
     curve = map_curve(gp, estimate["gp_samples"], truth.grid, truth.stiffness, metrics.threshold)
     write_curve(os.path.join(out, "curve.csv"), curve, estimate["gp_samples"])
     n0 = min(scenario.n_initial, n)
-    after_design = [None if m is None else m.iou for m in curve[n0:]]
     reached = probes_to_reach([None if m is None else m.iou for m in curve[n0 - 1 :]], IOU_TARGET)
     reg = estimate["registration"]
     points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
@@ -224,7 +223,7 @@ def run_session(
             # Strategy probes past the design until IoU first reached the
             # target (0: at the design's end; None: not within the budget).
             f"probes_to_iou_{IOU_TARGET}": None if reached is None else reached - 1,
-            "strategy_probes": len(after_design),
+            "strategy_probes": len(curve) - n0,
         },
         "aiming_miss_mm": {
             "median": float(np.median(missed)) if missed else None,

@@ -41,6 +41,8 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 
+from diagrams.session import CHECKPOINTS, IOU_TARGET
+
 STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
 FIDELITIES = ("dynamic", "quasistatic")
 DEFORMATIONS = ("affine", "linear")
@@ -110,8 +112,8 @@ class Sweep:
     datasets: list = field(default_factory=list)
     fidelities: list = field(default_factory=lambda: ["quasistatic"])
     probes: list = field(default_factory=lambda: [None])
-    checkpoints: list = field(default_factory=lambda: [20, 40, 60, 100])
-    iou_target: float = 0.8
+    checkpoints: list = field(default_factory=lambda: list(CHECKPOINTS))
+    iou_target: float = IOU_TARGET
     deformation: str = "affine"
     name: str = "sweep"
 
@@ -243,14 +245,14 @@ def parse_sweep(data, source="sweep"):
     if datasets and any(p is not None and p <= DATASET_INITIAL for p in probes):
         fail("probes", f"a replay needs more than the {DATASET_INITIAL}-probe design: {probes}")
 
-    checkpoints = data.get("checkpoints", [20, 40, 60, 100])
+    checkpoints = data.get("checkpoints", list(CHECKPOINTS))
     if not isinstance(checkpoints, list) or not checkpoints:
         fail("checkpoints", f"must be a list of probe counts, not {checkpoints!r}")
     checkpoints = [integers("checkpoints", c, 1) for c in checkpoints]
     if sorted(set(checkpoints)) != checkpoints:
         fail("checkpoints", f"must rise with no repeat: {checkpoints}")
 
-    iou_target = data.get("iou_target", 0.8)
+    iou_target = data.get("iou_target", IOU_TARGET)
     if isinstance(iou_target, bool) or not isinstance(iou_target, int | float):
         fail("iou_target", f"must be a number in (0, 1], not {iou_target!r}")
     if not 0 < iou_target <= 1:
@@ -279,7 +281,7 @@ def parse_sweep(data, source="sweep"):
 # -- one task, on a worker -----------------------------------------------
 
 
-def run_task(task, out_root, checkpoints=(20, 40, 60, 100), iou_target=0.8):
+def run_task(task, out_root, checkpoints=CHECKPOINTS, iou_target=IOU_TARGET):
     """Run one task and return its results row (a dict of plain values).
 
     Never raises for the task's own failure: the row's status is "failed"
@@ -362,7 +364,6 @@ def _run_dataset(task, out, checkpoints, iou_target):
         seed=task.seed,
         log_path=log_path,
     )
-    keys = ("rmse", "iou", "f1", "precision", "recall")
     curve = [
         MapMetrics(
             rmse=s["rmse"],
@@ -383,7 +384,7 @@ def _run_dataset(task, out, checkpoints, iou_target):
             "strategy": task.strategy,
             "seed": task.seed,
             "probes": len(result.steps),
-            "map": {k: final[k] for k in keys},
+            "map": {k: final[k] for k in ("rmse", "iou", "f1", "precision", "recall")},
             "wall_time_s": result.wall_time_s,
         },
     )
@@ -396,37 +397,40 @@ def _run_dataset(task, out, checkpoints, iou_target):
         "map_iou": final["iou"],
         "map_f1": final["f1"],
     }
-    curve = [{k: s[k] for k in ("rmse", "iou", "f1")} for s in result.steps]
     row.update(_curve_columns(curve, DATASET_INITIAL, checkpoints, iou_target))
     return row
 
 
 def _read_curve(path):
-    """curve.csv as a list of {rmse, iou, f1} (None before the first sample)."""
+    """curve.csv as a list of MapMetrics (None before the first sample)."""
+    from systems.estimation.metrics import MapMetrics
+
     curve = []
     with open(path) as f:
         for r in csv.DictReader(f):
-            curve.append(
-                None if r["iou"] == "" else {k: float(r[k]) for k in ("rmse", "iou", "f1")}
-            )
+            if r["iou"] == "":
+                curve.append(None)
+                continue
+            values = {k: float(r[k]) for k in ("rmse", "iou", "f1", "precision", "recall")}
+            curve.append(MapMetrics(threshold=math.nan, **values))
     return curve
 
 
 def _curve_columns(curve, n0, checkpoints, iou_target):
-    """The row's checkpoint, target and curve columns from a per-probe curve."""
+    """The row's checkpoint, target and curve columns from a per-probe MapMetrics curve."""
+    from systems.estimation.metrics import probes_to_reach
+
     row = {}
     for c in checkpoints:
         m = curve[n0 + c - 1] if n0 + c <= len(curve) else None
         for k in ("rmse", "iou", "f1"):
-            row[f"{k}_at_{c}"] = None if m is None else m[k]
+            row[f"{k}_at_{c}"] = None if m is None else getattr(m, k)
     # From the end of the design on: element 0 is the map after the design.
     tail = curve[n0 - 1 :] if n0 >= 1 else curve
-    reached = next(
-        (k for k, m in enumerate(tail) if m is not None and m["iou"] >= iou_target), None
-    )
-    row[f"probes_to_iou_{iou_target:g}"] = reached
-    row["iou_curve"] = " ".join("" if m is None else f"{m['iou']:.4f}" for m in tail)
-    row["rmse_curve"] = " ".join("" if m is None else f"{m['rmse']:.1f}" for m in tail)
+    reached = probes_to_reach([None if m is None else m.iou for m in tail], iou_target)
+    row[f"probes_to_iou_{iou_target:g}"] = None if reached is None else reached - 1
+    row["iou_curve"] = " ".join("" if m is None else f"{m.iou:.4f}" for m in tail)
+    row["rmse_curve"] = " ".join("" if m is None else f"{m.rmse:.1f}" for m in tail)
     return row
 
 
@@ -467,21 +471,12 @@ class ResultsFile:
                 csv.writer(f).writerow(self.columns)
 
     def _load(self):
-        with open(self.path, newline="") as f:
-            text = f.read()
-        lines = text.splitlines()
-        header = next(csv.reader(lines[:1]))
+        header, self.rows, cut = _read_rows(self.path)
         if header != self.columns:
             raise SweepError(
                 f"{self.path} was written by a sweep with other columns (other checkpoints "
                 "or IoU target): use another --out, or the same sweep file"
             )
-        cut = not text.endswith("\n")
-        for fields in csv.reader(lines[1:]):
-            if len(fields) != len(self.columns):
-                cut = True  # a line cut short when the sweep was killed: its task reruns
-                continue
-            self.rows[fields[0]] = dict(zip(self.columns, fields, strict=True))
         if cut:
             # Rewritten without the cut line, so that appends start clean.
             with open(self.path, "w", newline="") as f:
@@ -499,16 +494,29 @@ class ResultsFile:
         self.rows[row["task_id"]] = dict(zip(self.columns, values, strict=True))
 
 
+def _read_rows(path):
+    """(header, {task id: row dict, the last of each}, whether a line was cut short).
+
+    A line with the wrong number of fields, or a last line without its
+    newline, was cut by a kill: it is left out, and its task reruns.
+    """
+    with open(path, newline="") as f:
+        text = f.read()
+    lines = text.splitlines()
+    header = next(csv.reader(lines[:1]), [])
+    cut = bool(text) and not text.endswith("\n")
+    rows = {}
+    for fields in csv.reader(lines[1:]):
+        if len(fields) != len(header):
+            cut = True
+            continue
+        rows[fields[0]] = dict(zip(header, fields, strict=True))
+    return header, rows, cut
+
+
 def read_results(path):
     """The rows of a results file as dicts of strings, the last row per task id."""
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        rows = {}
-        for r in reader:
-            if None in r or any(v is None for v in r.values()):
-                continue  # a line cut short by a kill
-            rows[r["task_id"]] = r
-    return list(rows.values())
+    return list(_read_rows(path)[1].values())
 
 
 # -- running -------------------------------------------------------------
@@ -607,21 +615,11 @@ def run_sweep(
 
 
 def _run_distributed(todo, args, scheduler, workers, runner, finish, clock):
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
 
     cluster = None
     if scheduler is None:
-        # One thread a worker: a session is CPU-bound Python and numpy, so
-        # numpy's own threads would only fight the other workers.
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        )
+        cluster = local_cluster(workers)
         client = Client(cluster)
     else:
         try:
@@ -655,6 +653,24 @@ def _run_distributed(todo, args, scheduler, workers, runner, finish, clock):
         if cluster is not None:
             cluster.close()
     return address
+
+
+def local_cluster(workers=None):
+    """A LocalCluster on this machine's loopback: ``workers`` single-threaded
+    processes (default: one a core), the HTTP server on a free port."""
+    from distributed import LocalCluster
+
+    # One thread a worker: a session is CPU-bound Python and numpy, so
+    # numpy's own threads would only fight the other workers.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    return LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+    )
 
 
 def _write_spec(sweep, out):
