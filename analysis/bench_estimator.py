@@ -19,7 +19,8 @@ import numpy as np
 from models.organs import phantom_organ
 from systems.estimation.acquisition import log_expected_improvement
 from systems.estimation.gp import StiffnessGP
-from systems.estimation.registration import SurfaceModel, cmu_step, collect_compatible_sets
+from systems.estimation.registration import cmu_step, collect_compatible_sets
+from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import (
     PAPER_NOISE,
     PAPER_X_CR,

@@ -24,7 +24,7 @@ from models.scenarios import X_WC, LoadScenario, organ_mesh, scenario_names
 from models.world import populate_world
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.stiffness import fit_probe_stiffness
-from systems.sequencer import ProbingConfig
+from systems.procedure import ProbingConfig
 
 TARGET_WALL_S = 1.5
 

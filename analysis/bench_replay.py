@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from analysis.data import robot_data_path
+from models.data import robot_data_path
 from systems.estimation.probing_data import load_probing_data
 
 TARGET_S = 5.0

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from analysis.plots import save_map
+from diagrams.figures import save_map
 from diagrams.ground_truth import scenario_ground_truth
 from diagrams.static_probe import StaticProbe
 from models.scenarios import LoadScenario, organ_mesh, scenario_names

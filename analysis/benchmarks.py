@@ -34,7 +34,7 @@ TARGET_SESSION_S = 180.0
 
 def robot_cycle_s():
     """The real robot's median time per probe in the shared silicone data, or None."""
-    from analysis.data import robot_data_path
+    from models.data import robot_data_path
 
     try:
         from systems.estimation.probing_data import load_probing_data
@@ -72,7 +72,7 @@ def probe_cycles(n_targets):
 
 def estimator_latency(n=119, repeats=10):
     from models.organs import phantom_organ
-    from systems.estimation.registration import SurfaceModel
+    from systems.estimation.surface import SurfaceModel
     from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex
 
     surface = SurfaceModel(phantom_organ())

@@ -20,10 +20,9 @@ import numpy as np
 
 from diagrams.station import MakeProbingStation, RunPalpation
 from models.scenarios import LoadScenario, organ_mesh, scenario_names
+from systems.estimation.constants import MM
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.stiffness import fit_probe_stiffness
-
-MM = 1e-3
 
 
 def design_targets(scenario):

@@ -27,10 +27,10 @@ import time
 
 import numpy as np
 
-from analysis.data import data_dir
-from analysis.statistics import curve_band, format_interval, mean_interval
+from models.data import data_dir
 from systems.estimation.probing_data import load_probing_data
 from systems.estimation.replay import ground_truth, replay
+from systems.estimation.statistics import curve_band, format_interval, mean_interval
 
 DATASETS = ("whole_region_model_v2", "pig_liver_20150826_region1")
 STRATEGIES = ("ei", "ucb", "maxvar", "uniform", "grid")

@@ -21,7 +21,8 @@ import numpy as np
 
 from models.organs import phantom_organ
 from systems.estimation.metrics import registration_rms
-from systems.estimation.registration import RegistrationError, SurfaceModel, cmu_register
+from systems.estimation.registration import RegistrationError, cmu_register
+from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import (
     PAPER_NOISE,
     PAPER_X_CR,

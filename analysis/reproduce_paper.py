@@ -26,9 +26,10 @@ import time
 
 import numpy as np
 
-from analysis.plots import plt
+from diagrams.figures import plt
 from diagrams.session import run_session
 from systems.estimation.acquisition import expected_improvement
+from systems.estimation.constants import MM
 from systems.estimation.gp import StiffnessGP
 from systems.estimation.probe_log import read_probe_log
 from systems.estimation.stiffness import fit_probe_stiffness, normal_forces, probe_depths
@@ -71,13 +72,14 @@ def linear_model_registration(name, log_path):
     from models.scenarios import X_CR, LoadScenario, organ_mesh
     from systems.estimation.metrics import registration_rms
     from systems.estimation.pose import pose_parameters_mm_deg
-    from systems.estimation.registration import SurfaceModel, cmu_register
+    from systems.estimation.registration import cmu_register
+    from systems.estimation.surface import SurfaceModel
 
     scenario = LoadScenario(name)
     records = read_probe_log(log_path)
     result = cmu_register(SurfaceModel(organ_mesh(scenario)), records, deformation="linear")
     points = np.vstack([r.positions for r in records if r.n_samples])
-    rms = registration_rms(result.transform, X_CR(scenario), points) / 1e-3
+    rms = registration_rms(result.transform, X_CR(scenario), points) / MM
     return dict(zip(NAMES, map(float, pose_parameters_mm_deg(result.transform)), strict=True)), rms
 
 
@@ -140,16 +142,16 @@ def figure_1(path):
     mean, std = gp.predict(x, return_std=True)
     ei = expected_improvement(mean, std, gp.y_train_.max())
     fig, (a, b) = plt.subplots(2, 1, figsize=(6, 5), dpi=120, sharex=True)
-    a.plot(x / 1e-3, f(x[:, 0]), "k--", lw=1, label="true stiffness")
-    a.plot(x / 1e-3, mean, "tab:blue", label="GP mean")
-    a.fill_between(x[:, 0] / 1e-3, mean - 2 * std, mean + 2 * std, alpha=0.2, label="2 std")
-    a.plot(X / 1e-3, f(X[:, 0]), "ko", label="probes")
+    a.plot(x / MM, f(x[:, 0]), "k--", lw=1, label="true stiffness")
+    a.plot(x / MM, mean, "tab:blue", label="GP mean")
+    a.fill_between(x[:, 0] / MM, mean - 2 * std, mean + 2 * std, alpha=0.2, label="2 std")
+    a.plot(X / MM, f(X[:, 0]), "ko", label="probes")
     a.set_ylabel("stiffness (N/m)")
     a.legend(fontsize=7)
-    b.plot(x / 1e-3, ei, "tab:red")
+    b.plot(x / MM, ei, "tab:red")
     k = int(np.argmax(ei))
     b.axvline(
-        x[k, 0] / 1e-3, color="tab:red", ls=":", label=f"next probe, x = {x[k, 0] / 1e-3:.1f} mm"
+        x[k, 0] / MM, color="tab:red", ls=":", label=f"next probe, x = {x[k, 0] / MM:.1f} mm"
     )
     b.set_xlabel("x (mm)")
     b.set_ylabel("expected improvement")
@@ -208,13 +210,13 @@ def figure_8(path, log_path):
         d = probe_depths(r.positions, r.contact_point, r.normal)
         force = normal_forces(r.forces, r.normal)
         ax.plot(
-            d / 1e-3,
+            d / MM,
             force,
             marker,
             ls="none",
             label=f"probe {r.probe_id}: {fit.slope_N_per_m:.0f} N/m",
         )
-        ax.plot(d / 1e-3, fit.slope_N_per_m * d + fit.intercept_N, "k-", lw=0.6)
+        ax.plot(d / MM, fit.slope_N_per_m * d + fit.intercept_N, "k-", lw=0.6)
     ax.set_xlabel("depth (mm)")
     ax.set_ylabel("normal force (N)")
     ax.legend(fontsize=8)

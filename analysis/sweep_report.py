@@ -24,8 +24,8 @@ import sys
 
 import numpy as np
 
-from analysis.statistics import curve_band, format_interval, mean_interval
 from diagrams.sweep import read_results
+from systems.estimation.statistics import curve_band, format_interval, mean_interval
 
 
 def _float(text):

@@ -11,10 +11,7 @@ from diagrams.session import progress_bar as _progress
 from diagrams.session import write_json as _write_json
 
 # SI inside; the command line speaks the paper's mm and degrees.
-MM = 1e-3
-
-# The strategies' names, without importing the estimation core at start-up.
-STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
+from systems.estimation.constants import DEFORMATIONS, FIDELITIES, MM, STRATEGY_NAMES
 
 
 def _register_result_json(result, mesh_path, probes_path):
@@ -56,7 +53,8 @@ def _register_result_json(result, mesh_path, probes_path):
 def cmd_register(args):
     from systems.estimation.pose import pose_from_parameters
     from systems.estimation.probe_log import read_probe_log
-    from systems.estimation.registration import SurfaceModel, cmu_register
+    from systems.estimation.registration import cmu_register
+    from systems.estimation.surface import SurfaceModel
 
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
     surface = SurfaceModel.load(args.mesh, scale=scale)
@@ -84,14 +82,19 @@ def cmd_register(args):
 
 
 def cmd_demo(args):
-    """BO-guided probing and CMU registration on the generated phantom, no Drake."""
+    """BO-guided probing and CMU registration on the generated phantom, no Drake.
+
+    The station's own loop (``PalpationLoop``) chooses the probes and
+    learns from them; each probe is answered by a linear local-deformation
+    model of the phantom (``systems.estimation.synthetic``).
+    """
     from models.organs import phantom_organ
+    from systems.estimation.loop import EstimatorConfig, PalpationLoop
     from systems.estimation.metrics import map_metrics, registration_rms
-    from systems.estimation.planner import ProbePlanner
     from systems.estimation.pose import pose_parameters_mm_deg
     from systems.estimation.probe_log import ProbeLogWriter
-    from systems.estimation.registration import SurfaceModel, cmu_register
-    from systems.estimation.stiffness import fit_probe_stiffness
+    from systems.estimation.registration import RegistrationError
+    from systems.estimation.surface import SurfaceModel
     from systems.estimation.synthetic import (
         PAPER_NOISE,
         PAPER_X_CR,
@@ -111,35 +114,38 @@ def cmd_demo(args):
     X_CR = PAPER_X_CR
     roi = roi_over_apex(X_CR)
     noise = PAPER_NOISE if args.noise == "paper" else {}
-    planner = ProbePlanner(roi, strategy=args.strategy, seed=args.seed)
+    # The synthetic probe touches straight below its target: aim there.
+    loop = PalpationLoop(
+        roi, surface=surface, config=EstimatorConfig(strategy=args.strategy), seed=args.seed
+    )
     log_path = os.path.join(args.out, "probes.csv")
     if os.path.exists(log_path):
         os.remove(log_path)
-    records = []
     t0 = time.perf_counter()
     with ProbeLogWriter(log_path) as log:
         for k in range(args.probes):
-            target = planner.next_target()
+            target = loop.next_target()
             (record,) = simulate_probes(
                 surface, X_CR, target[None], artery_stiffness, rng=rng, first_id=k, **noise
             )
             log.write(record)
-            records.append(record)
-            if record.status == "ok":
-                fit = fit_probe_stiffness(
-                    record.positions, record.forces, record.contact_point, record.normal
-                )
-                planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+            loop.observe(record)
     t_probe = time.perf_counter() - t0
-    result = cmu_register(surface, records)
+    result = loop.registration
+    if result is None:
+        raise RegistrationError(
+            loop.registration_error
+            or f"{args.probes} probes: the registration starts at the "
+            f"{loop.config.register_from}th usable probe; raise --probes"
+        )
     out = _register_result_json(result, mesh_path, log_path)
-    points = np.vstack([r.positions for r in records if r.status == "ok"])
+    points = np.vstack([r.positions for r in loop.records if r.n_samples])
     rms = registration_rms(result.transform, X_CR, points)
     # Ground truth in the tool frame: the field at the surface below each cell.
-    grid = planner.candidates
+    grid = loop.planner.candidates
     hits, _, hit = surface_below(surface, X_CR, grid)
     truth = artery_stiffness(hits[hit])
-    estimate, _ = planner.stiffness_map()
+    estimate, _ = loop.stiffness_map()
     metrics = map_metrics(estimate[hit], truth)
     out.update(
         {
@@ -298,7 +304,7 @@ def _replay_summary(args, dataset, result, t_load):
 
 
 def _replay_figures(out, result):
-    from analysis.plots import save_map
+    from diagrams.figures import save_map
 
     truth = result.truth
     vmin, vmax = float(np.min(truth.values)), float(np.max(truth.values))
@@ -448,7 +454,7 @@ def make_parser():
     )
     reg.add_argument(
         "--deformation",
-        choices=["affine", "linear"],
+        choices=DEFORMATIONS,
         default="affine",
         help="depth of each sample from its set's line fit F = c d + b: (F - b) / c "
         "(affine, default) or the paper's F / c (linear)",
@@ -525,7 +531,7 @@ def make_parser():
     run.add_argument("--seed", type=int, default=0)
     run.add_argument(
         "--fidelity",
-        choices=["dynamic", "quasistatic"],
+        choices=FIDELITIES,
         default="dynamic",
         help="dynamic: the controlled robot simulated (the reference); quasistatic: "
         "each probe answered by posed contact queries (fast sweeps)",
@@ -533,7 +539,7 @@ def make_parser():
     run.add_argument("--out", default="results/run", help="output folder")
     run.add_argument(
         "--deformation",
-        choices=["affine", "linear"],
+        choices=DEFORMATIONS,
         default="affine",
         help="the CMU's depth model (see palpate register)",
     )

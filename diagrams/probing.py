@@ -17,14 +17,16 @@ from models.scenarios import X_WC, organ_mesh
 from models.world import populate_world
 from systems.control import HybridForceController
 from systems.estimation.probe_log import ProbeLogWriter
+from systems.procedure import ProbingConfig
 from systems.sensors import AddProbeSensors
-from systems.sequencer import ProbeSequencer, ProbingConfig
+from systems.sequencer import ProbeSequencer
 
 
 class TargetList(LeafSystem):
     """The targets of a fixed plan: target k while k probes are done.
 
-    Ports: probes_done (1) -> target (3).
+    Ports: probes_done (1) -> target (3), probes_observed (1) (a list takes
+    each record in at once: it is probes_done).
     """
 
     def __init__(self, targets):
@@ -34,39 +36,100 @@ class TargetList(LeafSystem):
             self._targets = np.column_stack([self._targets, np.zeros(len(self._targets))])
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self.DeclareVectorOutputPort("target", BasicVector(3), self.CalcTarget)
+        self.DeclareVectorOutputPort(
+            "probes_observed",
+            BasicVector(1),
+            lambda context, output: output.SetFromVector(self._done.Eval(context)),
+        )
 
     def CalcTarget(self, context, output):
         k = int(self._done.Eval(context)[0])
         output.SetFromVector(self._targets[min(k, len(self._targets) - 1)])
 
 
-class ProbeRecordLogger(LeafSystem):
-    """Collects each finished ProbeRecord and appends it to a probe log as it comes.
+class _Records(tuple):
+    """The logged records: immutable, so a copied context shares them."""
 
-    A sink: its periodic publish event reads the sequencer's record output
-    and, when the count of finished probes has grown, keeps the record (in
-    ``records``) and writes it to ``log_path`` (flushed to disk per probe).
+    def __deepcopy__(self, memo):
+        return self
+
+
+class ProbeRecordLogger(LeafSystem):
+    """Collects each finished ProbeRecord in its state and appends it to a probe log.
+
+    Its periodic update keeps the prober's record in the logger's abstract
+    state when the count of finished probes has grown (so every simulation
+    of the diagram has its own log, and a cloned context its own copy); its
+    publish then writes the new records to ``log_path`` (flushed to disk
+    per probe) and calls ``on_record``. A log file belongs to one
+    simulation: a second simulation of the same diagram with a log path is
+    refused when it logs its first record (build a new station for it).
+
+    Ports (inputs):
+        probe_record (abstract), probes_done (1).
+
+    Ports (outputs):
+        records (abstract): the tuple of records so far.
+        records_logged (1): how many.
     """
 
     def __init__(self, period=1e-3, log_path=None):
         super().__init__()
         self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
         self._done = self.DeclareVectorInputPort("probes_done", 1)
-        self.records = []
-        self.on_record = None  # called with each record as it is collected
+        self._state = self.DeclareAbstractState(Value(_Records()))
+        self.on_record = None  # called with (record, context) as each record is written
+        self._log_path = log_path
         self._writer = ProbeLogWriter(log_path, append=False) if log_path else None
-        self.DeclarePeriodicPublishEvent(period, 0.0, self.Collect)
+        self._written = 0
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Collect)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self.Write)
+        ticket = {self.abstract_state_ticket(self._state)}
+        self.DeclareAbstractOutputPort(
+            "records",
+            lambda: Value(_Records()),
+            lambda context, out: out.set_value(self._records(context)),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "records_logged",
+            BasicVector(1),
+            lambda context, out: out.SetFromVector([len(self._records(context))]),
+            prerequisites_of_calc=ticket,
+        )
 
-    def Collect(self, context):
+    def _records(self, context):
+        return context.get_abstract_state(self._state).get_value()
+
+    def Collect(self, context, state):
         done = int(self._done.Eval(context)[0])
-        if done > len(self.records):
+        records = self._records(context)
+        if done > len(records):
             record = self._record.Eval(context)
-            self.records.append(record)
+            state.get_mutable_abstract_state(self._state).set_value(
+                _Records((*records, record))
+            )
+
+    def Write(self, context):
+        records = self._records(context)
+        if len(records) < self._written:  # another simulation of this diagram
+            if self._writer is not None:
+                raise RuntimeError(
+                    f"the probe log {self._log_path} holds another simulation's records: "
+                    "build a new station (with its own log_path) for each simulation"
+                )
+            self._written = 0
+        for record in records[self._written :]:
             if self._writer is not None:
                 self._writer.write(record)
             if self.on_record is not None:
                 self.on_record(record, context)
+        self._written = len(records)
         return EventStatus.Succeeded()
+
+    def records(self, root_context):
+        """The records logged in a simulation, from its root context."""
+        return list(self._records(self.GetMyContextFromRoot(root_context)))
 
     def close(self):
         if self._writer is not None:
@@ -109,9 +172,10 @@ def safe_height(scenario, mesh_C):
 
 
 def scenario_probing_config(scenario, mesh_C, config=None):
-    """The probing procedure (default: the paper's) with the scenario's sensor
-    range and noise, and a safe height above its organ unless one is set."""
-    config = config or ProbingConfig()
+    """The probing procedure (default: the scenario's ``probing``) with the
+    scenario's sensor range and noise, and a safe height above its organ
+    unless one is set."""
+    config = config or scenario.probing
     return replace(
         config,
         safe_height_m=(
@@ -134,7 +198,8 @@ def AddPlanAndLogger(builder, prober, targets, logger_period, log_path):
             ``probes_done`` outputs (the ProbeSequencer, the QuasistaticProber).
         targets: (k, 2) targets (x, y), m, for a TargetList; or a target
             system (named "estimator") with a ``probes_done`` input,
-            optionally a ``probe_record`` input, and a ``target`` output.
+            optionally a ``probe_record`` input, and ``target`` and
+            ``probes_observed`` outputs (the prober waits for the latter).
         logger_period: The logger's publish period, s.
         log_path: The probe log, or None.
 
@@ -147,6 +212,7 @@ def AddPlanAndLogger(builder, prober, targets, logger_period, log_path):
         plan = builder.AddNamedSystem("targets", TargetList(targets))
     logger = builder.AddNamedSystem("logger", ProbeRecordLogger(logger_period, log_path))
     builder.Connect(prober.GetOutputPort("probes_done"), plan.GetInputPort("probes_done"))
+    builder.Connect(plan.GetOutputPort("probes_observed"), prober.GetInputPort("probes_observed"))
     if plan.HasInputPort("probe_record"):
         builder.Connect(prober.GetOutputPort("probe_record"), plan.GetInputPort("probe_record"))
     for port in ("probe_record", "probes_done"):
@@ -231,7 +297,8 @@ def MakeProbingDiagram(
     weight = 9.81 * sum(
         plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
     )
-    builder.ExportInput(plant.get_actuation_input_port(robot), "robot_feedforward")
+    builder.ExportInput(plant.get_actuation_input_port(robot), "robot.feedforward_force")
+    ExportStationPorts(builder, sequencer, plan, logger)
     diagram = builder.Build()
     diagram.set_name(name)
     out = ProbingDiagram(diagram, plant, robot, tissue, controller, sequencer, logger, config)
@@ -240,23 +307,37 @@ def MakeProbingDiagram(
     return out
 
 
-def budget_monitor(diagram, root_context, prober, logger, plan, n_probes):
+def ExportStationPorts(builder, prober, plan, logger):
+    """Export the station's signals as ``<subsystem>.<signal>``, as Drake's
+    hardware station does: the prober's, the target source's (the estimator
+    or a target list) and the logger's."""
+    plan_name = plan.get_name()
+    ports = [
+        (prober, "prober", ("probe_record", "probes_done")),
+        (plan, plan_name, ("target", "probes_observed", "X_CR", "estimate")),
+        (logger, "logger", ("records", "records_logged")),
+    ]
+    for system, name, signals in ports:
+        for signal in signals:
+            if system.HasOutputPort(signal):
+                builder.ExportOutput(system.GetOutputPort(signal), f"{name}.{signal}")
+
+
+def budget_monitor(diagram, n_probes):
     """A simulator monitor that ends the run once the probe budget is spent:
-    ``n_probes`` probes done by ``prober``, logged by ``logger`` and, if
-    ``plan`` reports ``probes_observed``, learned from."""
-    done = prober.GetOutputPort("probes_done")
-    prober_context = prober.GetMyContextFromRoot(root_context)
-    observed = (
-        plan.GetOutputPort("probes_observed") if plan.HasOutputPort("probes_observed") else None
-    )
-    plan_context = plan.GetMyContextFromRoot(root_context)
+    ``n_probes`` probes done by the prober, logged by the logger and learned
+    from by the target source (all read from the simulation's Context,
+    through the station's exported ports)."""
+    ports = [
+        diagram.GetOutputPort(name)
+        for name in ("prober.probes_done", "logger.records_logged")
+        + tuple(
+            n for n in ("estimator.probes_observed",) if diagram.HasOutputPort(n)
+        )
+    ]
 
     def monitor(context):
-        if (
-            done.Eval(prober_context)[0] >= n_probes
-            and len(logger.records) >= n_probes
-            and (observed is None or observed.Eval(plan_context)[0] >= n_probes)
-        ):
+        if all(port.Eval(context)[0] >= n_probes for port in ports):
             return EventStatus.ReachedTermination(diagram, "probe budget spent")
         return EventStatus.Succeeded()
 
@@ -281,7 +362,7 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
     simulator = Simulator(probing.diagram)
     context = simulator.get_mutable_context()
     probing.extra["root_context"] = context
-    probing.diagram.GetInputPort("robot_feedforward").FixValue(
+    probing.diagram.GetInputPort("robot.feedforward_force").FixValue(
         context, probing.extra["gravity_feedforward"]
     )
     plant_context = probing.plant.GetMyMutableContextFromRoot(context)
@@ -289,16 +370,7 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
         start = np.array([0.0, 0.0, probing.config.safe_height_m])
     probing.plant.SetPositions(plant_context, probing.robot, start)
     probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), start)
-    simulator.set_monitor(
-        budget_monitor(
-            probing.diagram,
-            context,
-            probing.sequencer,
-            probing.logger,
-            probing.extra["target_system"],
-            n_probes,
-        )
-    )
+    simulator.set_monitor(budget_monitor(probing.diagram, n_probes))
     limit = time_limit or n_probes * (probing.config.time_limit_s + 2.0)
     simulator.Initialize()
     t1 = time.perf_counter()
@@ -306,4 +378,4 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
     probing.extra["setup_s"] = t1 - t0
     probing.extra["advance_s"] = time.perf_counter() - t1
     probing.logger.close()
-    return list(probing.logger.records), simulator
+    return probing.logger.records(context), simulator

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 # SI inside; the summary speaks the paper's mm and degrees.
-MM = 1e-3
+from systems.estimation.constants import MM
 
 # Where the map is scored in the summary: strategy probes after the initial
 # design (the paper's 100 EI probes came after 19).
@@ -252,7 +252,7 @@ def run_session(
         write_json(os.path.join(out, "summary.json"), summary)
         return summary, outputs
     truth.to_csv(os.path.join(out, "ground_truth.csv"))
-    from analysis.plots import save_map, save_registration_view
+    from diagrams.figures import save_map, save_registration_view
 
     lo, hi = float(truth.stiffness.min()), float(truth.stiffness.max())
     save_map(

@@ -58,9 +58,19 @@ class StaticProbe:
 
     def force(self, p_WB):
         """Force of the tissue on the ball with its centre at ``p_WB``, N (in W)."""
-        self.plant.SetPositions(self.plant_context, self.robot, np.asarray(p_WB, dtype=float))
-        results = self._results.Eval(self.plant_context)
+        return self._force(self.plant_context, p_WB)
+
+    def _force(self, plant_context, p_WB):
+        self.plant.SetPositions(plant_context, self.robot, np.asarray(p_WB, dtype=float))
+        results = self._results.Eval(plant_context)
         return tool_contact_wrench(results, self._tool_geometries, self._tool, p_WB)[1]
+
+    def query(self):
+        """Posed queries on a context of their own (``force`` like this one's):
+        a system that poses the probe from its update owns its context
+        rather than changing this object's."""
+        return PosedQuery(self)
+
 
     def show(self, p_WB, t):
         """Draw the probe posed at ``p_WB`` with its contact, at time ``t``
@@ -122,3 +132,16 @@ class StaticProbe:
         n = np.asarray(n_W, dtype=float) / np.linalg.norm(n_W)
         fit = fit_stiffness(depths, self.indent(p_WS, n, depths) @ n)
         return fit.slope_N_per_m if fit.valid else float("nan")
+
+
+class PosedQuery:
+    """``force(p_WB)`` of a ``StaticProbe``'s world on a context of its own."""
+
+    def __init__(self, probe):
+        self._probe = probe
+        self._context = probe.diagram.CreateDefaultContext()
+        self._plant_context = probe.plant.GetMyContextFromRoot(self._context)
+
+    def force(self, p_WB):
+        """Force of the tissue on the ball with its centre at ``p_WB``, N (in W)."""
+        return self._probe._force(self._plant_context, p_WB)

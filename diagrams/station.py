@@ -24,6 +24,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from diagrams.probing import (
     AddPlanAndLogger,
+    ExportStationPorts,
     MakeProbingDiagram,
     ProbeRecordLogger,
     budget_monitor,
@@ -34,12 +35,11 @@ from diagrams.static_probe import StaticProbe
 from models.features import top_surface
 from models.scenarios import X_WC, organ_mesh
 from models.world import populate_world
+from systems.estimation.constants import FIDELITIES
 from systems.estimation.domain import RegionOfInterest
-from systems.estimation.registration import SurfaceModel
+from systems.estimation.surface import SurfaceModel
 from systems.estimator import PalpationEstimator
 from systems.quasistatic import QuasistaticProber
-
-FIDELITIES = ("dynamic", "quasistatic")
 
 # The quasistatic prober's simulated time per probe, and the estimator's
 # period (it must see every record: at least two updates per probe).
@@ -82,22 +82,27 @@ class PalpationStation:
 def MakePalpationStation(
     scenario,
     fidelity="dynamic",
-    strategy="ei",
+    strategy=None,
     seed=0,
     log_path=None,
     meshcat=None,
     organ_C=None,
     config=None,
     publish_period=0.1,
-    deformation="affine",
+    deformation=None,
     static_probe=None,
 ):
     """Build the station for a scenario.
 
+    The estimator's settings are the scenario's ``estimator``, the probing
+    procedure its ``probing``; ``strategy``, ``deformation`` and ``config``
+    override them. Its signals are exported as ``<subsystem>.<signal>``
+    (``prober.probes_done``, ``estimator.X_CR``, ``logger.records``, ...).
+
     Args:
         scenario: A ``Scenario``.
         fidelity: "dynamic" or "quasistatic".
-        strategy: The estimator's strategy name.
+        strategy: The estimator's strategy name (None: the scenario's).
         seed: Seed of the strategy's random choices; it also shifts the
             sensor noise's seed (the scenario's own seed plus this), so
             that on a noisy scenario each seed draws its own noise and
@@ -106,9 +111,10 @@ def MakePalpationStation(
         meshcat: A Meshcat to draw the world on (the dynamic fidelity also
             draws the contact forces and pressure), or None.
         organ_C: The organ mesh, if already made.
-        config: A ``ProbingConfig`` (default: the paper's procedure).
+        config: A ``ProbingConfig`` (default: the scenario's ``probing``).
         publish_period: Meshcat's publish period in simulated time, s.
-        deformation: The CMU's depth model, "affine" or the paper's "linear".
+        deformation: The CMU's depth model, "affine" or the paper's
+            "linear" (None: the scenario's).
         static_probe: The quasistatic fidelity's ``StaticProbe`` of this
             scenario, if already made (it keeps no state between queries).
 
@@ -121,15 +127,17 @@ def MakePalpationStation(
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
     scenario = dataclasses.replace(scenario, sensor=sensor)
+    overrides = {
+        k: v for k, v in (("strategy", strategy), ("deformation", deformation)) if v is not None
+    }
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),
         surface=SurfaceModel(mesh),
-        strategy=strategy,
+        config=dataclasses.replace(scenario.estimator, **overrides),
         seed=seed,
         n_initial=scenario.n_initial,
         period=ESTIMATOR_PERIOD_S,
         probe_radius=scenario.probe.radius_m,
-        deformation=deformation,
     )
     return MakeProbingStation(
         scenario,
@@ -233,6 +241,7 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
         ),
     )
     plan, logger = AddPlanAndLogger(builder, prober, targets, ESTIMATOR_PERIOD_S, log_path)
+    ExportStationPorts(builder, prober, plan, logger)
     diagram = builder.Build()
     diagram.set_name("palpation_station_quasistatic")
     station = PalpationStation(
@@ -277,27 +286,20 @@ def RunPalpation(station, n_probes, on_record=None):
         simulator = Simulator(station.diagram)
         context = simulator.get_mutable_context()
         station.extra["root_context"] = context
-        simulator.set_monitor(
-            budget_monitor(
-                station.diagram,
-                context,
-                station.prober,
-                station.logger,
-                station.extra["target_system"],
-                n_probes,
-            )
-        )
+        simulator.set_monitor(budget_monitor(station.diagram, n_probes))
         simulator.Initialize()
         t1 = time.perf_counter()
-        simulator.AdvanceTo((n_probes + 2) * QUASISTATIC_PERIOD_S)
+        # A probe per prober period, and an extra period where a probe
+        # waits for its predecessor's record to be taken in.
+        simulator.AdvanceTo(2 * (n_probes + 2) * QUASISTATIC_PERIOD_S)
         station.extra["setup_s"] = t1 - t0
         station.extra["advance_s"] = time.perf_counter() - t1
         station.logger.close()
-        records = list(station.logger.records)
+        records = station.logger.records(context)
     estimate = None
     if station.estimator is not None:
-        estimate = station.estimator.GetOutputPort("estimate").Eval(
-            station.estimator.GetMyContextFromRoot(simulator.get_context())
+        estimate = station.diagram.GetOutputPort("estimator.estimate").Eval(
+            simulator.get_context()
         )
     return records, estimate, simulator
 

@@ -42,10 +42,8 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from diagrams.session import CHECKPOINTS, IOU_TARGET
+from systems.estimation.constants import DEFORMATIONS, FIDELITIES, STRATEGY_NAMES
 
-STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
-FIDELITIES = ("dynamic", "quasistatic")
-DEFORMATIONS = ("affine", "linear")
 RESULTS_FILE = "results.csv"
 # How long to try to reach a given scheduler before giving up, s.
 CONNECT_TIMEOUT_S = 20
@@ -337,8 +335,8 @@ def _run_scenario(task, out, checkpoints, iou_target):
 
 
 def _run_dataset(task, out, checkpoints, iou_target):
-    from analysis.data import robot_data_path
     from diagrams.session import write_curve, write_json
+    from models.data import robot_data_path
     from systems.estimation.metrics import MapMetrics
     from systems.estimation.probing_data import load_dataset
     from systems.estimation.replay import replay

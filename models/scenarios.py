@@ -22,6 +22,8 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 
 from models import organs
 from models.errors import ScenarioError
+from systems.estimation.loop import EstimatorConfig
+from systems.procedure import ProbingConfig
 
 SCENARIOS_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios.yaml")
 FEATURE_KINDS = ("blob", "tube", "prism")
@@ -125,6 +127,11 @@ class Scenario:
     # The paper's probing budget: initial design, then strategy probes.
     n_initial: int = 19
     n_probes: int = 100
+    # The probing procedure: the paper's four steps, force limit, timeouts
+    # (its sensor fields are copied from ``sensor`` when the station is built).
+    probing: ProbingConfig = field(default_factory=ProbingConfig)
+    # The estimator: strategy, GP, the CMU's schedule and depth model.
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
 
 def scenario_names(filename=SCENARIOS_FILE):
@@ -274,6 +281,11 @@ def validate(scenario, label="scenario", base_dir="."):
         "n_initial",
         "need at least 3 initial probes and a non-negative budget",
     )
+    for config, name in ((scenario.probing, "probing"), (scenario.estimator, "estimator")):
+        try:
+            config.validate(name)
+        except ValueError as err:
+            raise ScenarioError(f"scenario {label}: {err}") from None
     return scenario
 
 

@@ -21,8 +21,12 @@ tissue, at zero velocity, one probe per update event:
    recording the measured position and force.
 
 The sensor is the scenario's: the same noise (seeded, in the context),
-bias, range, and the same fault rules (a NaN or saturated reading,
-the force limit) as the dynamic probe. What the posing leaves out is the
+bias, range, and the same rules (``systems.procedure``: the touch
+threshold, the faults, the record) as the dynamic probe. Like the
+sequencer, it starts a probe only once the estimator has taken in the last
+record (``probes_observed``). The posed queries run on a context of the
+posed world that the prober owns (``StaticProbe.query``), never on another
+diagram's. What the posing leaves out is the
 dynamics: the controller's tracking error and the servo's shortfall
 against stiff tissue, friction during the press, the tissue's damping, the
 sensor's lag. ``analysis/fidelity.py`` measures what that changes.
@@ -37,8 +41,16 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.optimize import brentq
 
-from systems.estimation.probe_log import ProbeRecord
 from systems.estimation.touch import touch_onset
+from systems.procedure import (
+    NO_TOUCH_NOTE,
+    no_tissue_note,
+    normal_from_force,
+    probe_record,
+    sensor_fault,
+    step_point,
+    touch_threshold,
+)
 
 _UP = np.array([0.0, 0.0, 1.0])
 
@@ -65,7 +77,9 @@ class QuasistaticProber(LeafSystem):
     Args:
         probe: The posed tissue: an object whose ``force(p_WB)`` returns the
             tissue's force on the ball (N, W) with its centre at p_WB - e.g.
-            ``diagrams.static_probe.StaticProbe`` of the scenario.
+            ``diagrams.static_probe.StaticProbe`` of the scenario, whose
+            ``query()`` gives the prober a posed context of its own (and
+            whose ``show`` draws each probe on its Meshcat, in a publish).
         config: The ``ProbingConfig`` (the procedure, the force limit, the
             sensor's range and noise, the safe height and floor).
         probe_radius: The ball's radius, m.
@@ -81,6 +95,8 @@ class QuasistaticProber(LeafSystem):
 
     Ports (inputs):
         target (3): the next target's (x, y, -) in W.
+        probes_observed (1): records the target's source has taken in; a
+            probe starts only when it equals probes_done.
 
     Ports (outputs):
         probe_record (abstract): the last finished ProbeRecord (None before).
@@ -109,22 +125,28 @@ class QuasistaticProber(LeafSystem):
                 "the organ (diagrams.probing.safe_height computes it)"
             )
         self._probe = probe
+        # The posed queries' own context (a plain force model has none).
+        self._query = probe.query() if hasattr(probe, "query") else probe
         self._period = period
         self._c = config
         self._r = probe_radius
         self._start_height = start_height
         self._n_hold = max(1, int(round(config.hold_s / sample_period)))
         self._touch_step = config.touch_speed_m_per_s * sample_period
-        # The sequencer's thresholds under noise (see ProbeSequencer).
-        self._touch = max(config.touch_force_N, 4 * config.force_noise_N / np.sqrt(3))
+        self._touch = touch_threshold(config)
         zero = np.zeros(3)
         self._p_bias = zero if sensor is None else np.asarray(sensor.position_bias_m, float)
         self._f_bias = zero if sensor is None else np.asarray(sensor.force_bias_N, float)
         seed = 0 if sensor is None else sensor.seed
         self._target = self.DeclareVectorInputPort("target", 3)
+        self._observed = self.DeclareVectorInputPort("probes_observed", 1)
         self._state = self.DeclareAbstractState(Value(_ProberState(seed)))
         # The first probe at t = period: the estimator has published its first target.
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self.Update)
+        if getattr(probe, "show", None) is not None:
+            # Drawing is output, not state: a publish after the update.
+            self._drawn = 0
+            self.DeclarePeriodicPublishEvent(period, period, self.Draw)
         ticket = {self.abstract_state_ticket(self._state)}
         self.DeclareAbstractOutputPort(
             "probe_record",
@@ -144,16 +166,23 @@ class QuasistaticProber(LeafSystem):
 
     def Update(self, context, state):
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
+        if int(self._observed.Eval(context)[0]) < s.done:
+            return  # the last record is not taken in yet: its target may change
         target = np.asarray(self._target.Eval(context), dtype=float)
-        t = context.get_time()
-        s.record = self.probe(target, s.done, s.rng, t)
+        s.record = self.probe(target, s.done, s.rng, context.get_time())
         s.done += 1
-        show = getattr(self._probe, "show", None)
-        if show is not None and s.record.n_samples:
-            # For a recording: the probe above its contact, then at its deepest sample.
+
+    def Draw(self, context):
+        """For a recording: each new probe above its contact, then at its deepest sample."""
+        s = self._read(context)
+        if s.done == self._drawn or s.record is None:
+            return
+        self._drawn = s.done
+        if s.record.n_samples:
+            t = context.get_time()
             n = s.record.normal
-            show(s.record.contact_point + (self._r + 5e-3) * n, t - 0.5 * self._period)
-            show(s.record.positions[-1] + self._r * n, t)
+            self._probe.show(s.record.contact_point + (self._r + 5e-3) * n, t - 0.5 * self._period)
+            self._probe.show(s.record.positions[-1] + self._r * n, t)
 
     # -- the procedure, on posed queries -------------------------------------
 
@@ -164,38 +193,17 @@ class QuasistaticProber(LeafSystem):
         f_m = f + self._f_bias + c.force_noise_N * rng.standard_normal(3)
         return p_m, np.clip(f_m, -c.force_saturation_N, c.force_saturation_N)
 
-    def _fault(self, f_m):
-        """The sequencer's sensor rules: NaN, saturation, then the force limit."""
-        c = self._c
-        if not np.all(np.isfinite(f_m)):
-            return "sensor_fault", "the force or position reading is NaN"
-        if np.any(np.abs(f_m) >= 0.999 * c.force_saturation_N):
-            return "sensor_fault", f"the force sensor saturated at {c.force_saturation_N:g} N"
-        if np.linalg.norm(f_m) > c.force_limit_N:
-            return "force_limit", f"|f| = {np.linalg.norm(f_m):.2f} N passed the limit"
-        return None
-
     def probe(self, target, probe_id, rng, t=0.0):
         """The four steps at one target; returns its ProbeRecord."""
         c = self._c
-        nan3 = np.full(3, np.nan)
 
-        def record(status, note, normal=nan3, contact=nan3, positions=(), forces=()):
-            k = len(positions)
-            return ProbeRecord(
-                probe_id=probe_id,
-                status=status,
-                target=target,
-                contact_point=contact,
-                normal=normal,
-                positions=np.reshape(positions, (-1, 3)),
-                forces=np.reshape(forces, (-1, 3)),
-                times=t + c.settle_s * np.arange(1, k + 1),
-                probe_radius=self._r,
-                note=note,
+        def record(status, note, normal=None, contact=None, positions=(), forces=()):
+            times = t + c.settle_s * np.arange(1, len(positions) + 1)
+            return probe_record(
+                probe_id, status, note, target, self._r, normal, contact, positions, forces, times
             )
 
-        force = self._probe.force
+        force = self._query.force
         x, y = float(target[0]), float(target[1])
 
         def f_up(z):
@@ -219,10 +227,7 @@ class QuasistaticProber(LeafSystem):
             if value >= c.contact_force_N:
                 break
             if z_lo < c.floor_m:
-                return record(
-                    "no_contact",
-                    f"no tissue down to the travel limit z = {c.floor_m * 1e3:.1f} mm",
-                )
+                return record("no_contact", no_tissue_note(c))
             z = z_lo
         z_c = brentq(lambda zz: f_up(zz) - c.contact_force_N, z_lo, z, xtol=self._XTOL)
         p_c = np.array([x, y, z_c])
@@ -230,11 +235,10 @@ class QuasistaticProber(LeafSystem):
         f_true = force(p_c)
         samples = [self._sense(rng, p_c, f_true)[1] for _ in range(self._n_hold)]
         for f_m in samples:
-            fault = self._fault(f_m)
+            fault = sensor_fault(c, f_m)
             if fault:
                 return record(*fault)
-        mean = np.mean(samples, axis=0)
-        n = mean / np.linalg.norm(mean)
+        n = normal_from_force(np.mean(samples, axis=0))
 
         # Step 3: re-approach along n to the zero-force contact.
         def f_n(u):  # the normal force with the ball u along +n from the 0.5 N contact
@@ -249,26 +253,18 @@ class QuasistaticProber(LeafSystem):
         if c.force_noise_N > 0:
             u_touch = self._noisy_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
             if u_touch is None:
-                return record(
-                    "no_contact",
-                    "no touch re-approaching along the normal (the surface moved?)",
-                    normal=n,
-                )
+                return record("no_contact", NO_TOUCH_NOTE, normal=n)
         touch_true = p_c + u_touch * n
         touch = self._sense(rng, touch_true, np.zeros(3))[0]
         contact = touch - self._r * n
         # Step 4: 10 steps of 0.3 mm along -n, measured.
         positions, forces = [], []
         for k in range(1, c.n_steps + 1):
-            p = touch_true - k * c.step_m * n
+            p = step_point(touch_true, n, k, c)
             p_m, f_m = self._sense(rng, p, force(p))
-            fault = self._fault(f_m)
+            fault = sensor_fault(c, f_m, n_samples=len(positions))
             if fault:
-                status, note = fault
-                if status == "force_limit":
-                    note += f" after {len(positions)} samples"
-                    return record(status, note, n, contact, positions, forces)
-                return record(status, note, n, contact)
+                return record(*fault, n, contact, positions, forces)
             positions.append(p_m - self._r * n)
             forces.append(f_m)
         return record("ok", "", n, contact, positions, forces)

@@ -12,81 +12,37 @@ below is named for the step it carries out.
 Faults never hang the simulation and never vanish: each ends the probe with
 a record whose status says what happened (``no_contact``, ``force_limit``,
 ``sensor_fault``, ``timeout``), after a safe retreat, and the sequencer
-moves on to the next target.
+moves on to the next target. The rules (thresholds, faults, the record) are
+``systems.procedure``'s, which the quasistatic prober applies too.
+
+A probe starts only once the estimator has taken in the previous probe's
+record (``probes_observed`` has caught up with ``probes_done``): the target
+it reads is then the one chosen from everything measured so far.
 
 Frames: W the world (= the robot frame R). The ball centre is B; measured
 positions are p_WB, forces are the tissue's force on the probe in W axes.
 """
-
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from systems.control import HYBRID_MODE, POSITION_MODE
-from systems.estimation.probe_log import ProbeRecord
 from systems.estimation.touch import touch_onset
+from systems.procedure import (
+    NO_TOUCH_NOTE,
+    ProbingConfig,
+    no_tissue_note,
+    normal_from_force,
+    probe_record,
+    sensor_fault,
+    step_point,
+    timed_out,
+    touch_extra,
+    touch_threshold,
+)
 
 _UP = np.array([0.0, 0.0, 1.0])
-
-
-@dataclass
-class ProbingConfig:
-    """The probing procedure's parameters (the paper's values by default)."""
-
-    # Step 1: the contact force reached under hybrid control before the normal is read, N.
-    contact_force_N: float = 0.5
-    # ... within this band for settle_s before the hold starts, N.
-    contact_tolerance_N: float = 0.01
-    # Step 2: how long the contact force is averaged for the normal, s.
-    hold_s: float = 0.05
-    # Step 3: how far the probe retreats along n past where it first felt
-    # the tissue (so the re-approach starts in free space), m.
-    retreat_m: float = 0.5e-3
-    # ... and the speed of the guarded re-approach along -n, m/s.
-    touch_speed_m_per_s: float = 4e-3
-    # ... and the normal force that marks the touch (raised above the
-    # sensor's noise by the sequencer), N.
-    touch_force_N: float = 0.0005
-    # ... and, under sensor noise, how the touch is told: the probe presses
-    # on until the force's 3-sample mean passes this multiple of the raised
-    # threshold, and the touch is the onset of a fit to the whole
-    # re-approach, f = f0 + a max(0, s - s0)^p (systems.estimation.touch),
-    # with p the contact law's exponent near the touch (2: Drake's
-    # hydroelastic ball; 1.5: Hertz). The threshold alone reads the touch
-    # about 0.9 mm in at 0.1 N of noise; the fit, within 0.05 mm.
-    touch_fit_extra: float = 2.0
-    touch_onset_power: float = 2.0
-    # Step 4: the depth steps along -n from the touch, m, and their number.
-    step_m: float = 0.3e-3
-    n_steps: int = 10
-    # Dwell at each step before its sample is taken, s (also the press's
-    # settle time in the contact band). 10 ms against 20 ms: the same
-    # line-fit stiffness on every scenario (analysis/bench_probe_cycle.py),
-    # 0.1 s less a probe.
-    settle_s: float = 0.01
-    # Free-space moves: the height they run at, m (in W; NaN: let the
-    # probing diagram compute it from the organ under the ROI), and the speed
-    # of the guarded descent to the first contact, m/s (the robot's limit:
-    # the 3-sample touch then overshoots by about 0.6 mm, which the press
-    # takes back; the contact point is found again on the re-approach).
-    safe_height_m: float = float("nan")
-    descent_speed_m_per_s: float = 0.1
-    # The lowest z the descent may reach before the probe is no_contact, m.
-    floor_m: float = -0.05
-    # Faults: the largest force (N; the real silicone set hit its limit
-    # around 5 N over its stiffest feature), and the longest probe (s).
-    force_limit_N: float = 10.0
-    time_limit_s: float = 12.0
-    # The sensor's range and noise, to tell a fault and to set the touch.
-    force_saturation_N: float = 20.0
-    force_noise_N: float = 0.0
-    # The position sensor's noise, to tell when a move has arrived, m.
-    position_noise_m: float = 0.0
-    # The controller's speed limit for moves (a move takes at least its
-    # length over this), m/s.
-    move_speed_m_per_s: float = 0.1
 
 
 class SequencerState(dict):
@@ -118,6 +74,8 @@ class ProbeSequencer(LeafSystem):
 
     Ports (inputs):
         target (3): the next target's (x, y, -) in W; read when a probe starts.
+        probes_observed (1): records the target's source has taken in; a
+            probe starts only when it equals probes_done.
         wrench (6): measured wrench on the tool (torque, force), N m and N.
         position (3): measured ball centre p_WB, m.
 
@@ -140,14 +98,13 @@ class ProbeSequencer(LeafSystem):
         self._r = probe_radius
         self._h = period
         c = self._c
-        # A touch must stand out of the noise: 4 sigma of a 3-sample mean.
-        self._touch = max(c.touch_force_N, 4 * c.force_noise_N / np.sqrt(3))
-        # Without noise the tiny threshold is the touch; with it, the fit.
-        self._touch_extra = c.touch_fit_extra if c.force_noise_N > 0 else 1.0
+        self._touch = touch_threshold(c)
+        self._touch_extra = touch_extra(c)
         self._settle_tol = max(c.contact_tolerance_N, 3 * c.force_noise_N / np.sqrt(10))
         # A measured position is "there" within 3 sigma of its noise (3-D).
         self._position_tol = 3 * np.sqrt(3) * c.position_noise_m
         self._target = self.DeclareVectorInputPort("target", 3)
+        self._observed = self.DeclareVectorInputPort("probes_observed", 1)
         self._wrench = self.DeclareVectorInputPort("wrench", 6)
         self._position = self.DeclareVectorInputPort("position", 3)
         self._state = self.DeclareAbstractState(Value(self._initial_state()))
@@ -241,7 +198,8 @@ class ProbeSequencer(LeafSystem):
             s["setpoint"] = p.copy()
         phase = s["phase"]
         if phase == "start":
-            self._begin_probe(s, context, t, p)
+            if self._ready(context, s):
+                self._begin_probe(s, context, t, p)
             return
         if phase not in ("retract", "start") and self._fault(s, t, p, f):
             return
@@ -269,12 +227,7 @@ class ProbeSequencer(LeafSystem):
                 s["first_touch"] = p.copy()
                 s["f_window"] = []
             elif p[2] < c.floor_m:
-                self._finish(
-                    s,
-                    t,
-                    "no_contact",
-                    f"no tissue down to the travel limit z = {c.floor_m * 1e3:.1f} mm",
-                )
+                self._finish(s, t, "no_contact", no_tissue_note(c))
         elif phase == "press":
             # Step 1: "a 0.5 N contact under hybrid force/motion control",
             # judged on a 10-sample mean (its tolerance widened to 3 sigma of
@@ -293,7 +246,7 @@ class ProbeSequencer(LeafSystem):
             s["n_sum"] += 1
             if elapsed >= c.hold_s:
                 mean = s["f_sum"] / s["n_sum"]
-                s["normal"] = mean / np.linalg.norm(mean)
+                s["normal"] = normal_from_force(mean)
                 s["hold_force"] = mean
                 self._enter(s, "retreat", t)
                 s["mode"] = np.array([POSITION_MODE])
@@ -337,14 +290,9 @@ class ProbeSequencer(LeafSystem):
                     s["touch"] = p + (s["approach_s"][-1] - onset) * n
                 self._enter(s, "steps", t)
                 s["step"] = 1
-                s["setpoint"] = s["touch"] - c.step_m * n
+                s["setpoint"] = step_point(s["touch"], n, 1, c)
             elif np.dot(s["start"] - p, n) > c.retreat_m + 6e-3:
-                self._finish(
-                    s,
-                    t,
-                    "no_contact",
-                    "no touch re-approaching along the normal (the surface moved?)",
-                )
+                self._finish(s, t, "no_contact", NO_TOUCH_NOTE)
         elif phase == "steps":
             # Step 4: 10 steps of 0.3 mm along the normal, measured, not commanded.
             if elapsed >= c.settle_s:
@@ -356,11 +304,15 @@ class ProbeSequencer(LeafSystem):
                 else:
                     s["step"] += 1
                     self._enter(s, "steps", t)
-                    s["setpoint"] = s["touch"] - s["step"] * c.step_m * s["normal"]
+                    s["setpoint"] = step_point(s["touch"], s["normal"], s["step"], c)
         elif phase == "retract":
-            # Back to free space above the organ, then the next target.
-            if self._arrived(s, p, t, 2e-4):
+            # Back to free space above the organ, then the next target once
+            # the estimator has taken in this probe's record.
+            if self._arrived(s, p, t, 2e-4) and self._ready(context, s):
                 self._begin_probe(s, context, t, p)
+
+    def _ready(self, context, s):
+        return int(self._observed.Eval(context)[0]) >= s["done"]
 
     def _begin_probe(self, s, context, t, p):
         target = np.asarray(self._target.Eval(context), dtype=float)
@@ -393,31 +345,11 @@ class ProbeSequencer(LeafSystem):
         s["t_phase"] = t
 
     def _fault(self, s, t, p, f):
-        c = self._c
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(p))):
-            self._finish(s, t, "sensor_fault", "the force or position reading is NaN")
-            return True
-        if np.any(np.abs(f) >= 0.999 * c.force_saturation_N):
-            self._finish(
-                s, t, "sensor_fault", f"the force sensor saturated at {c.force_saturation_N:g} N"
-            )
-            return True
-        if np.linalg.norm(f) > c.force_limit_N:
-            self._finish(
-                s,
-                t,
-                "force_limit",
-                f"|f| = {np.linalg.norm(f):.2f} N passed the {c.force_limit_N:g} N "
-                f"limit after {len(s['positions'])} samples",
-            )
-            return True
-        if t - s["t_probe"] > c.time_limit_s:
-            self._finish(
-                s,
-                t,
-                "timeout",
-                f"the probe took longer than {c.time_limit_s:g} s (in {s['phase']})",
-            )
+        fault = sensor_fault(self._c, f, p, len(s["positions"])) or timed_out(
+            self._c, t - s["t_probe"], s["phase"]
+        )
+        if fault:
+            self._finish(s, t, *fault)
             return True
         return False
 
@@ -437,20 +369,17 @@ class ProbeSequencer(LeafSystem):
         touched = np.all(np.isfinite(s["touch"]))
         normal = s["normal"] if s["phase"] not in ("move_above", "descend") else np.full(3, np.nan)
         contact = s["touch"] - self._r * s["normal"] if touched else np.full(3, np.nan)
-        positions, forces, times = s["positions"], s["forces"], s["times"]
-        if status in ("sensor_fault", "timeout", "no_contact"):
-            positions, forces, times = [], [], []
-        s["record"] = ProbeRecord(
-            probe_id=s["probe_id"],
-            status=status,
-            target=s["target"],
-            contact_point=contact,
+        s["record"] = probe_record(
+            s["probe_id"],
+            status,
+            note,
+            s["target"],
+            self._r,
             normal=normal,
-            positions=np.reshape(positions, (-1, 3)),
-            forces=np.reshape(forces, (-1, 3)),
-            times=np.asarray(times),
-            probe_radius=self._r,
-            note=note,
+            contact=contact,
+            positions=s["positions"],
+            forces=s["forces"],
+            times=s["times"],
         )
         s["done"] += 1
         # A safe retreat: straight up (away from any tissue) in position mode.

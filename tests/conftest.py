@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from models.organs import phantom_organ
-from systems.estimation.registration import SurfaceModel
+from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import design_then_uniform
 
 

@@ -123,3 +123,10 @@ def test_planner_chooses_among_available_candidates_only(name):
         xy = planner.next_target(available=available)
         assert xy[0] < 0.01
         planner.observe(xy + 1e-5, 500.0 + 2e4 * xy[0])
+
+
+def test_the_strategy_names_are_defined_once_and_match_the_strategies():
+    from systems.estimation.acquisition import STRATEGIES
+    from systems.estimation.constants import STRATEGY_NAMES
+
+    assert tuple(sorted(STRATEGIES)) == STRATEGY_NAMES

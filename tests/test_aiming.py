@@ -8,7 +8,7 @@ from systems.estimation.domain import RegionOfInterest
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.pose import pose_from_parameters, transform_points
 from systems.estimation.probe_log import ProbeRecord
-from systems.estimation.registration import SurfaceModel
+from systems.estimation.surface import SurfaceModel
 
 R_ORGAN, R_BALL = 0.05, 9e-3
 

@@ -5,6 +5,7 @@ import pytest
 from pydrake.common.value import Value
 from pydrake.systems.analysis import Simulator
 
+from systems.estimation.loop import EstimatorConfig
 from systems.estimation.metrics import registration_rms
 from systems.estimation.synthetic import (
     PAPER_X_CR,
@@ -42,7 +43,9 @@ def roi():
 
 
 def test_initial_design_first_then_the_strategy(phantom, roi):
-    estimator = PalpationEstimator(roi, surface=phantom, strategy="ei", seed=3)
+    estimator = PalpationEstimator(
+        roi, surface=phantom, config=EstimatorConfig(strategy="ei"), seed=3
+    )
     targets, simulator = drive(estimator, phantom, 30)
     design = roi.initial_design()
     np.testing.assert_allclose(targets[:19], design, atol=1e-12)

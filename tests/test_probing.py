@@ -13,7 +13,7 @@ from models.scenarios import X_WC, LoadScenario, organ_mesh
 from models.world import populate_world
 from systems.control import HybridForceController
 from systems.estimation.stiffness import fit_probe_stiffness
-from systems.sequencer import ProbingConfig
+from systems.procedure import ProbingConfig
 
 
 def closest_surface(mesh_W, point):

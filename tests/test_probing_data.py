@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import RADIUS_MM, make_slot
 
-from analysis.data import robot_data_path
+from models.data import robot_data_path
 from systems.estimation.probe_log import read_probe_log, write_probe_log
 from systems.estimation.probing_data import (
     ProbingDataError,

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
 
 from systems.estimation.stiffness import fit_probe_stiffness, fit_stiffness
+from systems.procedure import ProbingConfig
 from systems.quasistatic import QuasistaticProber
-from systems.sequencer import ProbingConfig
 
 R = 9e-3
 
@@ -106,12 +107,23 @@ def test_in_a_diagram_one_probe_per_event_with_the_target_read_each_time():
     simulator = Simulator(prober)
     context = simulator.get_mutable_context()
     prober.GetInputPort("target").FixValue(context, [0.001, 0.0, 0.0])
+    # The handshake: while the first record is not taken in, no probe follows.
+    prober.GetInputPort("probes_observed").FixValue(context, [0])
     simulator.AdvanceTo(0.151)
+    assert prober.GetOutputPort("probes_done").Eval(context)[0] == 1
+    observed = prober.GetInputPort("probes_observed")
+
+    def observe_all(ctx):
+        observed.FixValue(ctx, prober.GetOutputPort("probes_done").Eval(ctx))
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(observe_all)
+    simulator.AdvanceTo(0.251)
     assert prober.GetOutputPort("probes_done").Eval(context)[0] == 3
     record = prober.GetOutputPort("probe_record").Eval(context)
     assert record.probe_id == 2 and record.status == "ok"
     prober.GetInputPort("target").FixValue(context, [-0.003, 0.002, 0.0])
-    simulator.AdvanceTo(0.201)
+    simulator.AdvanceTo(0.301)
     record = prober.GetOutputPort("probe_record").Eval(context)
     np.testing.assert_array_equal(record.target[:2], [-0.003, 0.002])
 

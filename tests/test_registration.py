@@ -7,10 +7,10 @@ from systems.estimation.metrics import registration_rms
 from systems.estimation.pose import pose_from_parameters, transform_points
 from systems.estimation.registration import (
     RegistrationError,
-    SurfaceModel,
     arun,
     cmu_register,
 )
+from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import (
     PAPER_NOISE,
     PAPER_X_CR,
@@ -168,5 +168,5 @@ def test_a_stiffening_contact_biases_the_papers_depth_model_and_not_the_affine_o
         rms[model] = registration_rms(result.transform, PAPER_X_CR, points)
     assert rms["affine"] < 0.1e-3, rms
     assert rms["linear"] > 3 * rms["affine"], rms
-    with pytest.raises(ValueError, match="'affine' or 'linear'"):
+    with pytest.raises(ValueError, match="'affine', 'linear'"):
         cmu_register(phantom, records, deformation="hertz")

@@ -8,9 +8,9 @@ import pytest
 from conftest import make_slot
 from scipy import ndimage
 
-from analysis.data import robot_data_path
-from analysis.plots import grid_image
 from diagrams.cli import main
+from diagrams.figures import grid_image
+from models.data import robot_data_path
 from systems.estimation.probe_log import read_probe_log
 from systems.estimation.probing_data import dataset_from_slots, load_probing_data
 from systems.estimation.replay import ReplayError, ground_truth, replay

@@ -8,8 +8,8 @@ import pytest
 import trimesh
 from pydrake.math import RigidTransform
 
-from analysis.data import data_dir
 from diagrams.static_probe import PAPER_DEPTHS, StaticProbe
+from models.data import data_dir
 from models.features import top_surface
 from models.scenarios import (
     X_WC,

@@ -53,10 +53,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from systems.estimation.constants import MM
 from systems.estimation.probe_log import USABLE_STATUSES, ProbeRecord
 from systems.estimation.stiffness import fit_probe_stiffness
-
-MM = 1e-3
 
 REQUIRED_FIELDS = (
     "ContactBallCenter",

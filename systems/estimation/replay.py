@@ -20,6 +20,9 @@ snap further. The distance from the proposal to the probe that answered it
 replay is from a robot that could probe anywhere. The GP learns the
 answering probe's stiffness at the probe's own contact point, not at the
 proposal. Dropped probes (no contact, no fit) are not part of the world.
+What a record does to the estimate is the station's own rule: the replay
+runs the same ``PalpationLoop`` (``systems.estimation.loop``), without a
+CAD model (no registration) and aiming at the chosen point.
 
 The ground truth is the paper's: the stiffness of all usable probes
 interpolated linearly (Delaunay) onto a dense grid over the region of
@@ -35,8 +38,8 @@ from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
 from systems.estimation.acquisition import make_strategy
 from systems.estimation.domain import RegionOfInterest
+from systems.estimation.loop import EstimatorConfig, PalpationLoop
 from systems.estimation.metrics import map_metrics, recall_curve_auc, stiff_threshold
-from systems.estimation.planner import ProbePlanner
 from systems.estimation.probe_log import ProbeLogWriter
 
 
@@ -242,9 +245,11 @@ def replay(
     if isinstance(strategy, str):
         kwargs = {"budget": n_probes} if strategy == "grid" else {}
         strategy = make_strategy(strategy, **kwargs)
-    planner = ProbePlanner(
-        truth.roi, strategy=strategy, grid_n=grid_n, seed=seed, n_interior=n_initial - n_vertices
+    config = EstimatorConfig(strategy=strategy.name, grid_n=grid_n)
+    loop = PalpationLoop(
+        truth.roi, config=config, seed=seed, n_initial=n_initial, strategy=strategy
     )
+    planner = loop.planner
     if len(planner.candidates) != len(truth.grid) or not np.allclose(
         planner.candidates, truth.grid
     ):
@@ -255,10 +260,10 @@ def replay(
     try:
         for k in range(1, total + 1):
             t0 = time.perf_counter()
-            target = planner.next_target(available=~world.used[cell])
+            target = loop.next_target(available=~world.used[cell])
             i, snap = world.answer(target)
             record = world.records[i]
-            planner.observe(record.contact_point[:2], world.stiffness[i])
+            loop.observe(record)
             plan_s = time.perf_counter() - t0
             mean, _ = planner.gp.predict_grid(return_std=True)
             m = map_metrics(mean, truth.values, threshold=truth.threshold)

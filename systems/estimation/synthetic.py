@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.pose import invert, pose_from_parameters, transform_points
 from systems.estimation.probe_log import ProbeRecord
-from systems.estimation.registration import SurfaceModel
+from systems.estimation.surface import SurfaceModel
 
 PAPER_DEPTHS = np.arange(1, 11) * 0.3e-3
 """The paper's protocol: 10 steps of 0.3 mm to 3 mm."""

@@ -1,4 +1,5 @@
-"""Where the shared reference data lives (never copied into the repository)."""
+"""Where the shared reference data lives (never copied into the repository): the
+recorded probing sets and the external organ mesh, found by name."""
 
 import os
 

@@ -1,4 +1,6 @@
-"""Figures of stiffness maps on a region of interest (matplotlib, no display)."""
+"""A run's figures: stiffness maps on a region of interest and the registration
+view (matplotlib, no display). The product writes them (``palpate run``,
+``replay``, ``sweep``); ``analysis/`` uses them too."""
 
 import matplotlib
 
@@ -7,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-MM = 1e-3
+from systems.estimation.constants import MM
 
 
 def grid_image(grid, values):

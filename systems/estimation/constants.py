@@ -1,0 +1,17 @@
+"""Names and units defined once for the whole toolkit (no imports: the command
+line reads them at start-up without loading numpy or Drake)."""
+
+# SI inside everything; the paper, the recorded data and the command line
+# speak millimetres. Multiply mm by this to get m, divide m by it to get mm.
+MM = 1e-3
+
+# The probing strategies (``systems.estimation.acquisition.STRATEGIES``).
+STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
+
+# The palpation station's fidelities (``diagrams.station``): the controlled
+# robot simulated, or each probe answered by posed contact queries.
+FIDELITIES = ("dynamic", "quasistatic")
+
+# The CMU's depth models (``systems.estimation.registration.cmu_register``):
+# d = (F - b) / c from the set's whole line fit, or the paper's d = F / c.
+DEFORMATIONS = ("affine", "linear")

@@ -1,0 +1,276 @@
+"""The palpation loop: what one probe's record does to the estimate, and where to probe next.
+
+Ayvali et al., Fig. 4: each probe's record gives a stiffness (the slope of
+its force-depth line fit), the GP learns it at the probe's contact point,
+the CMU updates the registration, and the strategy chooses the next contact
+point on the GP posterior (after the initial design). This module is that
+loop, once, without Drake: the station's estimator system hosts it (one
+``observe`` per record event), and so do the replay on recorded data and
+``palpate demo``. Every rule of the loop lives here:
+
+- a record is *usable* if its status is one of ``USABLE_STATUSES`` and it
+  has samples; its stiffness enters the GP only if the line fit is valid
+  with a positive slope;
+- after every probe the point it was aimed to touch is marked tried (a
+  wider neighbourhood after a failed probe), so the strategy does not
+  propose it again (``ProbePlanner.mark_tried``);
+- the CMU's schedule: the full multi-start at the ``register_from``-th
+  usable probe and every ``reregister_every`` after, seeded around the
+  running estimate (and the identity, the paper's guess); one refinement
+  from the last estimate in between; a failed attempt keeps the last
+  estimate and its message;
+- the target handed to the prober is where to aim the ball so that it
+  touches at the chosen contact point (``systems.estimation.aiming``).
+
+Frames: R the robot (tool) frame, where the map lives and probes are aimed;
+C the CAD frame; the registration estimates X_CR.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from systems.estimation.aiming import aim_for_contact
+from systems.estimation.constants import DEFORMATIONS, STRATEGY_NAMES
+from systems.estimation.gp import StiffnessGP
+from systems.estimation.planner import ProbePlanner
+from systems.estimation.probe_log import USABLE_STATUSES
+from systems.estimation.registration import (
+    RegistrationError,
+    cmu_register,
+    default_initial_guesses,
+)
+from systems.estimation.stiffness import fit_probe_stiffness
+
+
+@dataclass
+class EstimatorConfig:
+    """The estimator's settings (the paper's by default); a field of a ``Scenario``."""
+
+    # The probing strategy after the initial design: ei (the paper's), ucb,
+    # maxvar, uniform or grid.
+    strategy: str = "ei"
+    # Candidate grid points along each side of the ROI's bounding box.
+    grid_n: int = 60
+    # The GP's squared-exponential kernel: length-scale (m; the paper: 3 mm,
+    # about the probe's tip) and prior standard deviation of the
+    # standardized process (the paper: 1).
+    gp_length_scale_m: float = 3e-3
+    gp_sigma_f: float = 1.0
+    # The GP's observation-noise variance, in units of the standardized
+    # observations' variance.
+    gp_alpha: float = 1e-2
+    # The CMU's multi-start schedule: the first registration (all seeds)
+    # once this many usable probes are in, again every reregister_every
+    # usable probes after it; one refinement from the last estimate between.
+    register_from: int = 10
+    reregister_every: int = 20
+    # The CMU's depth model: affine, d = (F - b) / c, or the paper's linear,
+    # d = F / c (see systems.estimation.registration.cmu_register).
+    deformation: str = "affine"
+    # After a probe the strategy no longer proposes points within this of
+    # where it was aimed to touch (usable probe; failed probe), m.
+    tried_radius_m: float = 1e-3
+    failed_radius_m: float = 3e-3
+
+    def validate(self, label="estimator"):
+        """Raise ValueError naming the first field that is wrong."""
+
+        def require(ok, name, why):
+            if not ok:
+                raise ValueError(f"{label}.{name}: {why}")
+
+        require(
+            self.strategy in STRATEGY_NAMES,
+            "strategy",
+            f"{self.strategy!r} is not one of {', '.join(STRATEGY_NAMES)}",
+        )
+        require(
+            self.deformation in DEFORMATIONS,
+            "deformation",
+            f"{self.deformation!r} is not one of {', '.join(DEFORMATIONS)}",
+        )
+        require(self.grid_n >= 2, "grid_n", f"{self.grid_n} must be at least 2")
+        require(self.gp_length_scale_m > 0, "gp_length_scale_m", "must be positive (m)")
+        require(self.gp_sigma_f > 0, "gp_sigma_f", "must be positive")
+        require(self.gp_alpha > 0, "gp_alpha", "must be positive")
+        require(self.register_from >= 3, "register_from", "need at least 3 probes to register")
+        require(self.reregister_every >= 1, "reregister_every", "must be at least 1")
+        require(
+            self.tried_radius_m >= 0 and self.failed_radius_m >= 0,
+            "tried_radius_m",
+            "the tried radii must not be negative (m)",
+        )
+        return self
+
+
+def is_usable(record):
+    """Whether a record's samples may be used (map and registration)."""
+    return record.status in USABLE_STATUSES and record.n_samples > 0
+
+
+class PalpationLoop:
+    """The estimate after each probe, and the next probe's target.
+
+    Call ``next_target`` for a probe, probe there, then ``observe`` its
+    record; repeat. Deterministic given the seed and the records.
+
+    Args:
+        roi: ``RegionOfInterest`` in the robot frame R.
+        surface: The CAD ``SurfaceModel`` (frame C), or None to skip the
+            registration (a replay of recorded data has no CAD model).
+        config: ``EstimatorConfig`` (default: the paper's settings).
+        seed: Seed of the strategy's random choices.
+        n_initial: Probes of the initial design (the ROI's vertices, then
+            interior points; the paper: 19).
+        probe_radius: The ball's radius, m: targets are aimed so that the
+            ball touches where the strategy chose (0: aim at that point).
+        strategy: A ``ProbingStrategy`` to use instead of
+            ``config.strategy`` (e.g. a raster with its budget).
+
+    Attributes:
+        planner: The ``ProbePlanner`` (its ``gp`` is the stiffness map).
+        records: The records observed, in order.
+        fits: Each record's ``StiffnessFit`` (None for an unusable record).
+        registration: The last ``RegistrationResult``, or None.
+        registration_error: The last failed attempt's message, or None.
+        desired: The contact point chosen for each target, (x, y), m.
+        targets: Where each probe was aimed, (x, y), m.
+        gp_samples: The GP's sample count after each record (the map after
+            probe k is the GP on its first ``gp_samples[k - 1]`` samples).
+    """
+
+    def __init__(
+        self,
+        roi,
+        surface=None,
+        config=None,
+        seed=0,
+        n_initial=19,
+        probe_radius=0.0,
+        strategy=None,
+    ):
+        self.config = (config or EstimatorConfig()).validate()
+        c = self.config
+        n_vertices = len(roi.vertices)
+        if n_initial < n_vertices:
+            raise ValueError(
+                f"the initial design needs the ROI's {n_vertices} vertices; "
+                f"{n_initial} initial probes are fewer"
+            )
+        gp = StiffnessGP(length_scale=c.gp_length_scale_m, sigma_f=c.gp_sigma_f, alpha=c.gp_alpha)
+        self.planner = ProbePlanner(
+            roi,
+            strategy=c.strategy if strategy is None else strategy,
+            gp=gp,
+            grid_n=c.grid_n,
+            n_interior=n_initial - n_vertices,
+            seed=seed,
+        )
+        self.surface = surface
+        self.probe_radius = float(probe_radius)
+        self.records = []
+        self.fits = []
+        self.registration = None
+        self.registration_error = None
+        self.desired = []
+        self.targets = []
+        self.gp_samples = []
+
+    @property
+    def gp(self):
+        return self.planner.gp
+
+    @property
+    def n_observed(self):
+        return len(self.records)
+
+    def next_target(self, available=None):
+        """The (x, y) to aim the next probe at, m (see the module docstring).
+
+        Args:
+            available: Optional boolean mask of the planner's candidates the
+                strategy may choose (a replay: where recorded data is left).
+        """
+        if len(self.desired) > len(self.records):
+            raise RuntimeError(
+                "the last target's record has not been observed: call observe(record) "
+                "before asking for the next target"
+            )
+        desired = self.planner.next_target(available=available)
+        X_CR = None if self.registration is None else self.registration.transform
+        aim, _, _ = aim_for_contact(desired, self.probe_radius, self.surface, X_CR, self.records)
+        self.desired.append(desired)
+        self.targets.append(aim)
+        return aim
+
+    def observe(self, record):
+        """Take in the record of the probe aimed by the last ``next_target``.
+
+        Returns:
+            The record's ``StiffnessFit``, or None if it was not usable.
+        """
+        k = len(self.records)
+        if k >= len(self.desired):
+            raise RuntimeError("observe(record) comes after next_target(): no probe is pending")
+        self.records.append(record)
+        usable = is_usable(record)
+        c = self.config
+        self.planner.mark_tried(self.desired[k], c.tried_radius_m if usable else c.failed_radius_m)
+        fit = None
+        if usable:
+            fit = fit_probe_stiffness(
+                record.positions, record.forces, record.contact_point, record.normal
+            )
+            if fit.valid and fit.slope_N_per_m > 0:
+                self.planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+        self.fits.append(fit)
+        self.gp_samples.append(self.planner.gp.n_samples_)
+        self._register()
+        return fit
+
+    def _register(self):
+        if self.surface is None:
+            return
+        usable = distinct([r for r in self.records if is_usable(r)])
+        n = len(usable)
+        c = self.config
+        if n < c.register_from:
+            return
+        previous = self.registration
+        full = previous is None or (n - c.register_from) % c.reregister_every == 0
+        if full:
+            # The multi-start: the paper's guess (the identity) and, once
+            # there is an estimate, the default seeds around it instead.
+            seeds = None
+            if previous is not None:
+                points = np.vstack([r.positions for r in usable])
+                seeds = [np.eye(4), *default_initial_guesses(previous.transform, points)]
+        else:
+            seeds = [previous.transform]
+        try:
+            self.registration = cmu_register(
+                self.surface, usable, initial_guesses=seeds, deformation=c.deformation
+            )
+            self.registration_error = None
+        except RegistrationError as err:
+            self.registration_error = str(err)
+
+    def stiffness_map(self, points=None):
+        """Posterior mean and std at ``points`` (default: the candidate grid), N/m."""
+        if points is None:
+            return self.planner.stiffness_map()
+        return self.gp.predict(np.asarray(points, dtype=float)[:, :2], return_std=True)
+
+
+def distinct(records):
+    """The records less exact repeats of an earlier one (a deterministic
+    simulation answers the same target twice with the same numbers; the CMU
+    takes such a copy for a data error)."""
+    kept, seen = [], set()
+    for r in records:
+        key = r.positions.tobytes() + r.forces.tobytes()
+        if key not in seen:
+            seen.add(key)
+            kept.append(r)
+    return kept
