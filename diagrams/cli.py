@@ -420,9 +420,9 @@ def cmd_sweep(args):
         f"and {outcome.skipped} already done, {outcome.failed} failed, in "
         f"{outcome.wall_s:.1f} s; results in {outcome.results}"
     )
-    from analysis import sweep_report
+    from diagrams.sweep import report as sweep_report
 
-    # The table and curves, as `python -m analysis.sweep_report` makes them
+    # The table and curves, as `python -m diagrams.sweep.report` makes them
     # from the results file (also for a sweep run elsewhere).
     return sweep_report.main([outcome.results])
 
@@ -558,7 +558,7 @@ def make_parser():
         "machine runs them; with it, the cluster at that address. Rows are appended to "
         "OUT/results.csv as tasks finish; run again to resume.",
     )
-    swp.add_argument("sweep", help="the sweep file (YAML; see diagrams/sweep.py)")
+    swp.add_argument("sweep", help="the sweep file (YAML; see the README or diagrams.sweep)")
     swp.add_argument(
         "--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://10.0.0.5:8786"
     )

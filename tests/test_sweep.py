@@ -221,7 +221,7 @@ def test_a_given_scheduler_runs_the_tasks_and_an_unreachable_one_is_named(tmp_pa
     from distributed import LocalCluster
 
     from analysis.bench_sweep import noop_task
-    from diagrams import sweep as sweep_module
+    from diagrams.sweep import runner as sweep_module
 
     sweep = parse_sweep(dict(SMALL, scenarios=["noop"], seeds=6))
     with LocalCluster(

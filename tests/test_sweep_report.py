@@ -6,9 +6,9 @@ import os
 import pytest
 from scipy import stats
 
-from analysis import sweep_report
 from analysis.reproduce_paper import strategy_section
 from diagrams.sweep import ResultsFile, SweepTask, result_columns
+from diagrams.sweep import report as sweep_report
 
 
 def write_results(path):
