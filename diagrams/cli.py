@@ -348,18 +348,25 @@ def _replay_figures(out, result):
 
 
 def cmd_scenarios(args):
-    """List the named scenarios."""
-    from models.scenarios import SCENARIOS_FILE, LoadScenario, scenario_names
+    """List the scenarios of the package, or of a scenario file."""
+    from models.scenarios import SCENARIOS_FILE, LoadScenario, load_scenario, scenario_names
 
-    for name in scenario_names():
-        s = LoadScenario(name)
+    filename = args.file or SCENARIOS_FILE
+    names = scenario_names(filename)
+    for name in names:
+        if args.file is None:
+            s = LoadScenario(name)
+        elif names == [os.path.splitext(os.path.basename(filename))[0]]:
+            s = load_scenario(filename)
+        else:
+            s = load_scenario(f"{filename}:{name}")
         print(f"{name:18s} {s.description}")
-    print(f"(from {SCENARIOS_FILE})")
+    print(f"(from {filename})")
     return 0
 
 
 def cmd_run(args):
-    """Simulate the palpation station on a named scenario."""
+    """Simulate the palpation station on a scenario (a name or a file)."""
     from diagrams.session import run_session
 
     try:
@@ -380,7 +387,7 @@ def cmd_run(args):
     m = summary["map"]
     t = summary["timings_s"]
     print(
-        f"{args.scenario} ({args.fidelity}): {summary['probes']} probes ({args.strategy}, "
+        f"{args.scenario} ({args.fidelity}): {summary['probes']} probes ({summary['strategy']}, "
         f"seed {args.seed}) in {t['simulate']:.1f} s ({t['per_probe']:.2f} s a probe): "
         "registration RMS "
         + (f"{rms:.3f} mm" if rms is not None else "n/a")
@@ -394,19 +401,21 @@ def cmd_run(args):
 def cmd_sweep(args):
     """Run a sweep file's tasks on Dask, appending each result as it comes."""
     from diagrams.sweep import load_sweep, run_sweep
-    from models.scenarios import scenario_names
+    from models.errors import ScenarioError
+    from models.scenarios import load_scenario
 
     sweep = load_sweep(args.sweep)
     if args.workers is not None and args.workers < 0:
         print("palpate sweep: error: --workers must be 0 (no Dask) or more", file=sys.stderr)
         return 2
-    unknown = [s for s in sweep.scenarios if s not in scenario_names()]
-    if unknown:
-        print(
-            f"palpate sweep: warning: {', '.join(map(repr, unknown))} not a scenario here "
-            f"({', '.join(scenario_names())}): those tasks will fail and be recorded",
-            file=sys.stderr,
-        )
+    for spec in sweep.scenarios:
+        try:
+            load_scenario(spec)
+        except ScenarioError as err:
+            print(
+                f"palpate sweep: warning: {err}: its tasks will fail and be recorded",
+                file=sys.stderr,
+            )
     out = args.out or os.path.join("results", "sweeps", sweep.name)
     outcome = run_sweep(
         sweep,
@@ -516,18 +525,31 @@ def make_parser():
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rep.set_defaults(func=cmd_replay)
 
-    scn = sub.add_parser("scenarios", help="list the named simulated scenarios")
+    scn = sub.add_parser(
+        "scenarios", help="list the package's simulated scenarios, or those of a file"
+    )
+    scn.add_argument(
+        "file", nargs="?", help="a scenario file (YAML) to list instead of the package's"
+    )
     scn.set_defaults(func=cmd_scenarios)
 
-    run = sub.add_parser("run", help="simulate the palpation station on a named scenario")
-    run.add_argument("scenario", help="a scenario name (see palpate scenarios)")
+    run = sub.add_parser("run", help="simulate the palpation station on a scenario")
+    run.add_argument(
+        "scenario",
+        help="a scenario name (see palpate scenarios), a scenario file FILE.yaml "
+        "(one scenario), or FILE.yaml:NAME",
+    )
     run.add_argument(
         "--probes",
         type=int,
         default=None,
         help="probe budget (default: the scenario's, 19 + 100 or 19 + 60)",
     )
-    run.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
+    run.add_argument(
+        "--strategy",
+        choices=STRATEGY_NAMES,
+        help="default: the scenario's estimator.strategy (the package's: ei)",
+    )
     run.add_argument("--seed", type=int, default=0)
     run.add_argument(
         "--fidelity",
@@ -540,8 +562,7 @@ def make_parser():
     run.add_argument(
         "--deformation",
         choices=DEFORMATIONS,
-        default="affine",
-        help="the CMU's depth model (see palpate register)",
+        help="the CMU's depth model (see palpate register; default: the scenario's, affine)",
     )
     run.add_argument(
         "--meshcat-html",

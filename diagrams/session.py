@@ -30,7 +30,10 @@ def _peak_memory_mb():
 
 
 def scenario_world(scenario_name):
-    """(scenario, organ mesh, StaticProbe, ground truth) of a named scenario, made once a process.
+    """(scenario, organ mesh, StaticProbe, ground truth) of a scenario, made once a process.
+
+    ``scenario_name`` is a package scenario's name, FILE.yaml or
+    FILE.yaml:NAME (``models.scenarios.load_scenario``).
 
     The StaticProbe (posed contact queries, no Meshcat) serves the ground
     truth and the quasistatic fidelity; it keeps no state between queries.
@@ -40,44 +43,48 @@ def scenario_world(scenario_name):
     """
     from diagrams.ground_truth import scenario_ground_truth
     from diagrams.static_probe import StaticProbe
-    from models.scenarios import LoadScenario, organ_mesh
+    from models.scenarios import load_scenario, organ_mesh, split_scenario_spec
     from models.world import populate_world
 
-    if scenario_name not in _WORLDS:
-        scenario = LoadScenario(scenario_name)
+    filename, name = split_scenario_spec(scenario_name)
+    key = (os.path.abspath(filename), name)
+    if key not in _WORLDS:
+        scenario = load_scenario(scenario_name)
         mesh = organ_mesh(scenario)
         probe = StaticProbe(
             lambda plant: populate_world(plant, scenario, mesh), scenario.probe.radius_m
         )
         truth = scenario_ground_truth(scenario, organ_C=mesh, probe=probe)
-        _WORLDS[scenario_name] = (scenario, mesh, probe, truth)
-    return _WORLDS[scenario_name]
+        _WORLDS[key] = (scenario, mesh, probe, truth)
+    return _WORLDS[key]
 
 
 def run_session(
     scenario_name,
     probes=None,
     fidelity="dynamic",
-    strategy="ei",
+    strategy=None,
     seed=0,
     out="results/run",
     meshcat_html=None,
     progress=True,
-    deformation="affine",
+    deformation=None,
     figures=True,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
     Args:
-        scenario_name: A scenario's name (``palpate scenarios``).
+        scenario_name: A scenario's name (``palpate scenarios``), or a
+            scenario file, FILE.yaml or FILE.yaml:NAME.
         probes: The probe budget (default: the scenario's, the paper's).
         fidelity: "dynamic" or "quasistatic".
-        strategy: The strategy's name.
+        strategy: The strategy's name (None: the scenario's, ``estimator.strategy``).
         seed: The strategy's seed.
         out: The output folder (its probe log is replaced).
         meshcat_html: Where to write the meshcat recording, or None.
         progress: Show a progress bar with the live estimates.
-        deformation: The CMU's depth model ("affine", or the paper's "linear").
+        deformation: The CMU's depth model ("affine", or the paper's
+            "linear"; None: the scenario's).
         figures: Write the maps and the registration view (PNG) and the
             ground truth (CSV); a sweep's runs go without.
 
@@ -89,7 +96,7 @@ def run_session(
         ValueError: for a budget below 1.
     """
     from diagrams.station import MakePalpationStation, RunPalpation
-    from models.scenarios import X_CR, LoadScenario
+    from models.scenarios import X_CR, load_scenario
     from systems.estimation.metrics import (
         map_curve,
         map_metrics,
@@ -98,7 +105,9 @@ def run_session(
     )
     from systems.estimation.pose import pose_parameters_mm_deg
 
-    scenario = LoadScenario(scenario_name)
+    scenario = load_scenario(scenario_name)
+    strategy = strategy or scenario.estimator.strategy
+    deformation = deformation or scenario.estimator.deformation
     n = probes if probes is not None else scenario.n_initial + scenario.n_probes
     if n < 1:
         raise ValueError(f"the probe budget must be at least 1, not {n}")

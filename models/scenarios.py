@@ -134,17 +134,103 @@ class Scenario:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
 
+def _read_yaml(filename):
+    """A scenario file's top-level mapping, or a ScenarioError saying what is wrong."""
+    if os.path.isdir(filename):
+        raise ScenarioError(f"{filename} is a folder: give a scenario file (YAML)")
+    if not os.path.exists(filename):
+        raise ScenarioError(f"no scenario file at {filename}")
+    try:
+        with open(filename, encoding="utf-8") as f:
+            f.read()
+        data = yaml_load(filename=filename)
+    except UnicodeDecodeError:
+        raise ScenarioError(
+            f"{filename} is not a text file: give a scenario file (YAML)"
+        ) from None
+    except RuntimeError as err:
+        raise ScenarioError(f"{filename} is not valid YAML: {err}") from None
+    if not isinstance(data, dict) or not data:
+        raise ScenarioError(
+            f"{filename}: a scenario file is a mapping: one scenario's fields "
+            "(description, organ, X_CR, roi_xy_m, ...), or named scenarios of them"
+        )
+    return data
+
+
+def is_single_scenario_file(data):
+    """Whether a scenario file's mapping is one scenario (its keys are the
+    Scenario's fields) rather than named scenarios."""
+    return bool(set(data) & set(Scenario.__dataclass_fields__))
+
+
 def scenario_names(filename=SCENARIOS_FILE):
-    """The names of the scenarios in a file, in order."""
-    return list(yaml_load(filename=filename).keys())
+    """The names of the scenarios in a file, in order (a file of one
+    scenario: its stem)."""
+    data = _read_yaml(filename)
+    if is_single_scenario_file(data):
+        return [os.path.splitext(os.path.basename(filename))[0]]
+    return list(data.keys())
+
+
+def split_scenario_spec(spec):
+    """(file, name) of a scenario given as NAME, FILE.yaml or FILE.yaml:NAME.
+
+    A bare name is one of the package's scenarios (``models/scenarios.yaml``);
+    a file's name is None when it is left out (its one scenario).
+    """
+    spec = str(spec)
+    for ext in (".yaml", ".yml"):
+        if ext + ":" in spec:
+            path, _, name = spec.rpartition(ext + ":")
+            return path + ext, name
+        if spec.endswith(ext):
+            return spec, None
+    return SCENARIOS_FILE, spec
+
+
+def load_scenario(spec):
+    """A scenario given as NAME (the package's), FILE.yaml (a file of one
+    scenario, or of one named scenario) or FILE.yaml:NAME.
+
+    Relative paths in the scenario (the organ's ``mesh_file``) are relative
+    to its file.
+
+    Raises:
+        ScenarioError: naming the file, the scenario or the field that is wrong.
+    """
+    filename, name = split_scenario_spec(spec)
+    if filename == SCENARIOS_FILE:
+        return LoadScenario(name)
+    data = _read_yaml(filename)
+    if is_single_scenario_file(data):
+        if name is not None:
+            raise ScenarioError(
+                f"{filename} holds one scenario (its fields at the top), not named ones: "
+                f"give {filename} without ':{name}'"
+            )
+        return LoadScenario(filename=filename)
+    if name is None:
+        if len(data) != 1:
+            raise ScenarioError(
+                f"{filename} holds {len(data)} scenarios ({', '.join(map(str, data))}): "
+                f"give one as {filename}:NAME"
+            )
+        name = next(iter(data))
+    return LoadScenario(name, filename=filename)
 
 
 def LoadScenario(name=None, filename=SCENARIOS_FILE, data=None):
-    """Load one scenario by name from a file of named scenarios, or from ``data``.
+    """Load one scenario by name from a file of named scenarios, from a file of
+    one scenario (``name`` None), or from ``data``.
+
+    A relative ``organ.mesh_file`` is resolved against the scenario's file
+    (the working directory for ``data``) and stored absolute.
 
     Args:
-        name: A scenario's name in ``filename`` (ignored with ``data``).
-        filename: The YAML file of named scenarios.
+        name: A scenario's name in ``filename`` (None: ``filename`` holds
+            one scenario's fields; ignored with ``data``).
+        filename: The YAML file of scenarios.
         data: YAML text of one scenario (its fields; "{}" for the defaults).
 
     Returns:
@@ -154,10 +240,17 @@ def LoadScenario(name=None, filename=SCENARIOS_FILE, data=None):
         ScenarioError: for an unknown name (listing the valid ones), an
             unknown key, or an invalid value (naming the field).
     """
-    label = "data" if data is not None else name
+    if data is not None:
+        label = "data"
+    elif name is None:
+        label = filename
+    else:
+        label = name if filename == SCENARIOS_FILE else f"{filename}:{name}"
     try:
         if data is not None:
             scenario = yaml_load_typed(schema=Scenario, data=data)
+        elif name is None:
+            scenario = yaml_load_typed(schema=Scenario, filename=filename)
         else:
             names = scenario_names(filename)
             if name not in names:
@@ -169,6 +262,8 @@ def LoadScenario(name=None, filename=SCENARIOS_FILE, data=None):
     except RuntimeError as err:
         raise ScenarioError(f"scenario {label}: {err}") from None
     base = os.path.dirname(os.path.abspath(filename)) if data is None else os.getcwd()
+    if scenario.organ.mesh_file and not os.path.isabs(scenario.organ.mesh_file):
+        scenario.organ.mesh_file = os.path.normpath(os.path.join(base, scenario.organ.mesh_file))
     validate(scenario, label, base)
     return scenario
 
@@ -195,7 +290,8 @@ def validate(scenario, label="scenario", base_dir="."):
         bool(o.generator) != bool(o.mesh_file),
         label,
         "organ.generator",
-        "give either a generator or a mesh_file, not both or neither",
+        "give either a generator or a mesh_file, not both or neither (with a mesh_file, "
+        'set generator: "")',
     )
     if o.generator:
         _require(
