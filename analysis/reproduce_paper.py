@@ -294,13 +294,141 @@ def _example2_tail(summaries):
     ]
 
 
-def write_report(path, table, summaries, fig2, fidelity):
-    """The markdown report: the table, the figures, the differences from the paper."""
+def report_facts(work, summaries, strategies_dir):
+    """The figures the report's prose quotes, from this run and the code.
+
+    - ``baselines``: per example, the median of its ground-truth stiffness map
+      (this run's ``ground_truth.csv``), N/m;
+    - ``shortfall_mm``: over this run's usable probes, the 10th and 90th
+      percentiles of how far the paper's d = F / c reads short of the line's
+      d = (F - b) / c, -b / c, mm;
+    - ``sweep``: the strategy sweep's Example 2 registration (EI, uniform)
+      and the noise-free examples' range, mm;
+    - constants of the code: the aiming offset of a 9 mm ball at 20 degrees,
+      the multi-start's seed count, the ground-truth spacing, the touch
+      threshold under Example 2's noise.
+    """
+    from models.scenarios import LoadScenario
+    from systems.estimation.registration import default_initial_guesses
+    from systems.procedure import ProbingConfig, touch_threshold
+
+    facts = {"baselines": {}, "shortfall_mm": None, "sweep": None}
+    shortfalls = []
+    for name, e in EXAMPLES.items():
+        truth = os.path.join(work, name, "ground_truth.csv")
+        if e in summaries and os.path.exists(truth):
+            values = np.loadtxt(truth, delimiter=",", skiprows=1)[:, -1]
+            facts["baselines"][e] = float(np.median(values))
+        log = os.path.join(work, name, "probes.csv")
+        if e in summaries and os.path.exists(log):
+            for r in read_probe_log(log):
+                if r.status not in ("ok", "force_limit") or r.n_samples < 3:
+                    continue
+                fit = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
+                if fit.valid and fit.slope_N_per_m > 0:
+                    shortfalls.append(-fit.intercept_N / fit.slope_N_per_m / MM)
+    if shortfalls:
+        facts["shortfall_mm"] = tuple(float(v) for v in np.percentile(shortfalls, [10, 90]))
+    table_json = os.path.join(strategies_dir, "table.json")
+    if os.path.exists(table_json):
+        with open(table_json) as f:
+            groups = json.load(f)
+        reg = {(g["target"], g["strategy"]): g["registration_rms_mm"][0] for g in groups}
+        clean = [
+            v
+            for (target, strategy), v in reg.items()
+            if target in ("multimodal", "silicone_artery", "liver_inclusion")
+            and strategy in ("ei", "uniform")
+            and v is not None
+        ]
+        facts["sweep"] = {
+            "ei": reg.get(("multimodal_noisy", "ei")),
+            "uniform": reg.get(("multimodal_noisy", "uniform")),
+            "clean": (min(clean), max(clean)) if clean else None,
+        }
+    scenario = LoadScenario("multimodal_noisy")
+    noisy = ProbingConfig(force_noise_N=scenario.sensor.force_noise_N)
+    facts.update(
+        aim_offset_mm=9.0 * np.sin(np.radians(20.0)),
+        n_seeds=len(default_initial_guesses(np.eye(4), np.zeros((3, 3)))),
+        truth_spacing_mm=scenario.ground_truth_spacing_m / MM,
+        touch_threshold_N=touch_threshold(noisy),
+    )
+    return facts
+
+
+def _baseline_lines(facts):
+    b = facts["baselines"]
+    if not b:
+        return []
+    text = ", ".join(f"{v:.0f} N/m (Example {e})" for e, v in sorted(b.items()))
+    return [
+        f"- The tissue is stiffer than the real data's: ground-truth medians of {text}",
+        "  (this run), against recorded line-fit slopes of about 170 N/m (silicone) and",
+        "  100 N/m (liver) (`models/scenarios.yaml`), so that the 0.5 N contact and Example",
+        "  2's 0.1 N noise leave a usable signal in a 3 mm probe.",
+    ]
+
+
+def _depth_model_lines(facts):
+    s = facts["shortfall_mm"]
+    span = "" if s is None else f" {s[0]:.2f} to {s[1]:.2f} mm (10th to 90th percentile, this run)"
+    return [
+        "- A ball on this tissue stiffens as it presses (F ~ d^2): the paper's depth model",
+        f"  d = F / c reads the depth short by -b / c,{span}. The toolkit's CMU",
+        "  uses the whole line fit, d = (F - b) / c; the table's last rows re-register the",
+        "  same probes with the paper's model to show what that costs.",
+    ]
+
+
+def _example2_lines(summaries, facts):
+    s = summaries.get(2)
+    sweep = facts["sweep"]
+    lines = []
+    if s and s.get("registration_residual_mm") is not None:
+        lines += [
+            "- Why Example 2 misses: what is left is the noise itself. Its residual,",
+            f"  {s['registration_residual_mm']:.2f} mm (this run), is the 0.3 mm position noise "
+            "in three axes; the ROI's",
+            f"  condition number, {s['registration_condition_number']:.0f} (this run), lets "
+            "in-plane translation trade",
+            "  against tilt along a flat valley of the CMU's cost, and each probe's errors (its",
+            "  normal from the hold, its line fit) are shared by its 10 samples.",
+        ]
+    if sweep and sweep["ei"] is not None:
+        clean = sweep["clean"]
+        lines += [
+            f"  Over 20 seeds EI's registration RMS is {sweep['ei']:.2f} mm and uniform "
+            f"sampling's {sweep['uniform']:.2f} mm",
+            f"  (strategy sweep), against {clean[0]:.2f} to {clean[1]:.2f} mm on the "
+            "noise-free examples.",
+        ]
+    return lines
+
+
+def _example4_lines(summaries):
+    s = summaries.get(4)
+    if not s or s.get("registration_condition_number") is None:
+        return []
+    return [
+        "- Example 4's ROI on the liver lobe is gently curved and EI gathers its probes",
+        "  over the inclusion, so in-plane rotation and translation are weakly fixed",
+        f"  (condition number {s['registration_condition_number']:.0f}, this run); the "
+        "multi-starts after the first",
+        "  are seeded around the running estimate as well as the identity.",
+    ]
+
+
+def write_report(path, table, summaries, fig2, fidelity, facts):
+    """The markdown report: the table, the figures, the differences from the paper.
+
+    ``facts`` holds the figures the prose quotes (``report_facts``)."""
     lines = [
         "# Reproducing Ayvali et al. (2016) with this toolkit",
         "",
         "Written by `python -m analysis.reproduce_paper` (fidelity: "
-        f"{fidelity}); every number below is from that run.",
+        f"{fidelity}); every number in its tables is from that run, and the prose says",
+        "where each of its own numbers comes from.",
         "",
         "## Table II: registration",
         "",
@@ -370,49 +498,40 @@ def write_report(path, table, summaries, fig2, fidelity):
         "",
         "## Differences from the paper, and why",
         "",
+        "Numbers in this section come from this run's sessions (marked: this run), from",
+        "the strategy sweep's committed results file (marked: strategy sweep), or from the",
+        "code's own constants; explanations measured elsewhere name the test that checks them.",
+        "",
         "- The organs are simulated: Drake hydroelastic tissue on organ meshes generated by",
         "  this project (a silicone-like phantom, a liver-like lobe) with stiff features",
         "  (blobs, a tube, a prism) placed in them. Examples 3 and 4 are stand-ins for the",
         "  paper's silicone phantom and ex vivo liver, not those organs; the recorded data",
         "  of such experiments are replayed separately (`palpate replay`).",
-        "- The tissue is stiffer than the real data's (baselines of about 580 and 350 N/m",
-        "  against the recorded 170 and 100 N/m) so that the 0.5 N contact and Example 2's",
-        "  0.1 N noise leave a usable signal in a 3 mm probe (see `models/scenarios.yaml`).",
-        "- A ball on this tissue stiffens as it presses (F ~ d^2): the paper's depth model",
-        "  d = F / c reads 0.4 to 1.1 mm short. The toolkit's CMU uses the whole line fit,",
-        "  d = (F - b) / c; the table's last rows re-register the same probes with the",
-        "  paper's model to show what that costs.",
-        "- Targets are aimed so that the ball touches where EI chose (a 9 mm ball on a",
-        "  20 degree flank touches 3 mm beside its axis), and a point already tried is not",
-        "  proposed again. The paper does not say how it handled either.",
-        "- The paper's 'several initial guesses' are 15 here: the identity, turned by",
-        "  15 degrees about each axis and shifted by 10 mm in the ROI's plane.",
+        *_baseline_lines(facts),
+        *_depth_model_lines(facts),
+        "- Targets are aimed so that the ball touches where EI chose (a ball of radius r on",
+        "  a flank tilted by theta touches r sin(theta) beside its axis: "
+        f"{facts['aim_offset_mm']:.1f} mm for the",
+        "  9 mm ball at 20 degrees), and a point already tried is not proposed again. The",
+        "  paper does not say how it handled either.",
+        f"- The paper's 'several initial guesses' are {facts['n_seeds']} here: the identity, "
+        "turned about each",
+        "  axis and shifted in the ROI's plane (`registration.default_initial_guesses`).",
         "- Ground truth: the probe posed at the paper's 10 depths along the true normal at",
-        "  every grid point (a 2 mm grid), where the paper probed a grid with the robot.",
+        f"  every grid point (a {facts['truth_spacing_mm']:g} mm grid), where the paper probed "
+        "a grid with the robot.",
         "- Example 2's touch: under 0.1 N noise a touch must stand out of the noise (4 sigma",
-        "  of a 3-sample mean, 0.23 N), and a ball on this tissue is then about 0.85 mm in;",
-        "  every depth counted from it was short by that (the z error of earlier runs). The",
-        "  touch is now the onset of a fit to the whole re-approach, f = f0 + a max(0, s -",
-        "  s0)^2 (`systems.estimation.touch`): within 0.1 mm of the surface on average.",
-        "- Why Example 2 still misses: what is left is the noise itself. The residual, about",
-        "  0.55 mm, is the 0.3 mm position noise in three axes; the ROI's condition number",
-        "  is about 900, so in-plane translation trades against tilt along a flat valley of",
-        "  the CMU's cost, and each probe's errors (its normal from the hold, its line fit)",
-        "  are shared by its 10 samples. Where along the valley the estimate ends depends",
-        "  on the draw: over 20 seeds (the strategy table) EI's registration RMS is",
-        "  about 1.2 mm, uniform sampling's about 0.9 mm, against 0.24 to 0.33 mm on the",
-        "  noise-free examples. Registering the ball centres to the CAD surface offset by",
-        "  the radius (no measured normal in the point), or adding the measured normals to",
-        "  Arun's step, were tried offline on the sweep's probe logs and were worse.",
+        f"  of a 3-sample mean, {facts['touch_threshold_N']:.2f} N), and a ball on this tissue "
+        "is then well inside",
+        "  it. The touch is the onset of a fit to the whole re-approach, f = f0 + a max(0, s -",
+        "  s0)^2 (`systems.estimation.touch`), checked at the surface in",
+        "  `tests/test_probing.py` and `tests/test_quasistatic.py`.",
+        *_example2_lines(summaries, facts),
         *_example2_tail(summaries),
-        "- Example 4's ROI on the liver lobe is gently curved and EI gathers its probes",
-        "  over the inclusion, so in-plane rotation and translation are weakly fixed",
-        "  (condition number above 4000). With every multi-start seeded around the",
-        "  identity it stayed in a basin 1.35 mm off (theta_z 2 degrees, y 1.2 mm); the",
-        "  multi-starts after the first are now seeded around the running estimate too.",
+        *_example4_lines(summaries),
         "- The paper's Fig. 8 shows force proportional to depth on the liver; here the",
         "  soft tissue is close to linear over 3 mm, but over the inclusion the thin stiff",
-        "  prism's own pressure field adds steeply after about 1 mm.",
+        "  prism's own pressure field adds steeply (`fig8_force_depth.png`).",
     ]
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -481,7 +600,8 @@ def main(argv=None):
         json.dump({str(k): v for k, v in summaries.items()}, f, indent=2)
     with open(os.path.join(args.out, "table_ii.md"), "w") as f:
         f.write(table + "\n")
-    write_report(os.path.join(args.out, "REPORT.md"), table, summaries, fig2, args.fidelity)
+    facts = report_facts(args.work, summaries, os.path.join(args.out, STRATEGIES_DIR))
+    write_report(os.path.join(args.out, "REPORT.md"), table, summaries, fig2, args.fidelity, facts)
     missed = [
         e for e, s in summaries.items() if (s["registration_rms_mm"] or np.inf) > RMS_TARGET_MM
     ]

@@ -59,14 +59,20 @@ def test_probe_on_tissue_follows_the_paper(artery):
     )
 
 
-def test_over_the_artery_the_shortfall_is_recorded(artery):
+def test_over_the_artery_it_reads_stiffer_and_says_where_it_fell_short(artery):
     _, records, _, _, _ = artery
-    r = records[1]
-    assert r.status in ("ok", "force_limit"), r.note
-    depths = (r.contact_point - r.positions) @ r.normal
-    steps = np.diff(depths)
-    if np.any(np.abs(steps - 0.3e-3) > 0.02e-3) or r.n_samples < 10:
-        assert r.note, "a shortfall against stiff tissue must be said in the record"
+    bare, over = records[0], records[1]
+    assert over.status in ("ok", "force_limit"), over.note
+    k = [
+        fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal).slope_N_per_m
+        for r in (bare, over)
+    ]
+    assert k[1] > 1.5 * k[0], f"over the artery {k[1]:.0f} N/m, bare tissue {k[0]:.0f} N/m"
+    # The record says so exactly when the servo fell short of the commanded depth.
+    reached = (over.contact_point - over.positions[-1]) @ over.normal
+    commanded = over.n_samples * 0.3e-3
+    short = commanded - reached > 0.02e-3 * over.n_samples or over.n_samples < 10
+    assert bool(over.note) == short, (over.note, reached, commanded)
 
 
 def test_off_the_organ_is_no_contact(artery):

@@ -117,3 +117,52 @@ def test_the_meshcat_recording_loads_in_headless_chromium_and_shows_the_scene(tm
     assert (r > b + 0.1).mean() > 0.01, "no organ in the opening frame"
     assert map_pixels(start) < 1e-4  # the map is not shown before the end
     assert map_pixels(end) > 1e-3, "no stiffness map in the last frame"
+
+
+def test_two_simulators_on_one_diagram_log_the_same_records():
+    # The records, the sensor's noise and the estimate live in the Context:
+    # a second simulation of the same diagram starts afresh and repeats the first.
+    s = LoadScenario("multimodal_noisy")
+    station = MakePalpationStation(s, fidelity="quasistatic", seed=3)
+    first, estimate_a, _ = RunPalpation(station, 12)
+    second, estimate_b, _ = RunPalpation(station, 12)
+    assert [r.probe_id for r in second] == list(range(12))
+    for a, b in zip(first, second, strict=True):
+        assert a.status == b.status
+        np.testing.assert_array_equal(a.forces, b.forces)
+        np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(
+        estimate_a["registration"].transform, estimate_b["registration"].transform
+    )
+
+
+def test_the_station_exports_its_signals_by_subsystem():
+    s = LoadScenario("silicone_artery")
+    for fidelity in ("dynamic", "quasistatic"):
+        diagram = MakePalpationStation(s, fidelity=fidelity).diagram
+        names = {diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())}
+        assert {
+            "prober.probes_done",
+            "prober.probe_record",
+            "estimator.target",
+            "estimator.X_CR",
+            "estimator.probes_observed",
+            "logger.records",
+        } <= names, names
+
+
+def test_the_prober_waits_for_the_estimator_to_take_in_each_record():
+    # A slow estimator (a period longer than a quasistatic probe): without the
+    # handshake two records would finish between its updates and one be lost.
+    from diagrams.station import MakeProbingStation
+    from systems.estimation.domain import RegionOfInterest
+    from systems.estimator import PalpationEstimator
+
+    s = LoadScenario("silicone_artery")
+    estimator = PalpationEstimator(RegionOfInterest(s.roi_xy_m), period=0.12)
+    station = MakeProbingStation(s, estimator, fidelity="quasistatic")
+    records, estimate, simulator = RunPalpation(station, 6)
+    assert len(records) == 6 and estimate["seen"] == 6
+    assert [r.probe_id for r in estimate["records"]] == list(range(6))
+    # Each probe waited for the estimator's next update.
+    assert simulator.get_context().get_time() >= 6 * 0.12 - 1e-9
