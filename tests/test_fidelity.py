@@ -1,0 +1,39 @@
+"""The two fidelities apply the same probing rules: at the same targets they agree
+on the contact point, the normal and the stiffness (noise-free tissue).
+
+Measured with ``python -m analysis.fidelity`` on the 19 design targets of each
+noise-free scenario: contact points 13 to 28 um apart (max), normals within
+0.3 degrees, stiffness within -10.4 % to +2.0 % (the worst where the servo
+falls short over the artery; median 0.8 % or less). The bounds below are a
+few times those, tight enough to catch a rule applied differently (a touch
+0.1 mm off, a step miscounted, a normal from another hold)."""
+
+import numpy as np
+import pytest
+
+from analysis.fidelity import design_targets, stiffness
+from diagrams.station import MakeProbingStation, RunPalpation
+from models.scenarios import LoadScenario, organ_mesh
+
+
+@pytest.mark.parametrize("name", ["silicone_artery"])
+def test_both_fidelities_agree_at_the_same_targets(name):
+    scenario = LoadScenario(name)
+    mesh = organ_mesh(scenario)
+    targets = design_targets(scenario)
+    runs = {}
+    for fidelity in ("dynamic", "quasistatic"):
+        station = MakeProbingStation(scenario, targets, fidelity, organ_C=mesh)
+        runs[fidelity], _, _ = RunPalpation(station, len(targets))
+    contact, normal, k = [], [], []
+    for a, b in zip(runs["dynamic"], runs["quasistatic"], strict=True):
+        assert a.status == b.status == "ok", (a.note, b.note)
+        assert a.n_samples == b.n_samples == 10
+        contact.append(np.linalg.norm(a.contact_point - b.contact_point))
+        normal.append(np.degrees(np.arccos(np.clip(a.normal @ b.normal, -1, 1))))
+        k.append(stiffness(a) / stiffness(b) - 1)
+    contact, normal, k = map(np.array, (contact, normal, k))
+    assert contact.max() < 0.06e-3, f"contact points {contact.max() * 1e3:.3f} mm apart"
+    assert normal.max() < 1.0, f"normals {normal.max():.2f} deg apart"
+    assert np.median(np.abs(k)) < 0.02, f"stiffness median {np.median(np.abs(k)):+.1%}"
+    assert np.abs(k).max() < 0.15, f"stiffness up to {np.abs(k).max():+.1%} apart"
