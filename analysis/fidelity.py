@@ -38,8 +38,9 @@ def stiffness(record):
     return fit.slope_N_per_m if fit.valid else np.nan
 
 
-def compare(name):
-    scenario = LoadScenario(name)
+def probe_both(scenario):
+    """The scenario's design targets probed in both fidelities:
+    {fidelity: (records, wall time per probe, station)}."""
     mesh = organ_mesh(scenario)
     targets = design_targets(scenario)
     runs = {}
@@ -47,6 +48,13 @@ def compare(name):
         station = MakeProbingStation(scenario, targets, fidelity, organ_C=mesh)
         records, _, _ = RunPalpation(station, len(targets))
         runs[fidelity] = (records, station.extra["advance_s"] / len(targets), station)
+    return runs
+
+
+def compare(name):
+    scenario = LoadScenario(name)
+    targets = design_targets(scenario)
+    runs = probe_both(scenario)
     dyn, qs = runs["dynamic"][0], runs["quasistatic"][0]
     probe = runs["quasistatic"][2].static_probe
     rows = []

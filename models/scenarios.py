@@ -71,6 +71,9 @@ class OrganConfig:
     dissipation_s_per_m: float = 1.0
     # Largest tetrahedron of the tissue mesh, m^3.
     max_tet_volume_m3: float = 1e-6
+    # The tetrahedralizer: ftetwild (MPL-2.0, the default) or tetgen
+    # (AGPL-3.0 core, an opt-in extra; see models/tetmesh.py).
+    mesher: str = "ftetwild"
     # Stiff features under the surface.
     features: list[StiffFeature] = field(default_factory=list)
 
@@ -286,6 +289,12 @@ def validate(scenario, label="scenario", base_dir="."):
         o.dissipation_s_per_m >= 0, label, "organ.dissipation_s_per_m", "must not be negative"
     )
     _require(o.max_tet_volume_m3 > 0, label, "organ.max_tet_volume_m3", "must be positive")
+    _require(
+        o.mesher in ("ftetwild", "tetgen"),
+        label,
+        "organ.mesher",
+        f"{o.mesher!r} is not one of ftetwild, tetgen",
+    )
     _require(
         bool(o.generator) != bool(o.mesh_file),
         label,

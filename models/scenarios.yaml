@@ -6,9 +6,12 @@
 # about 170 N/m for the silicone and 100 N/m for the liver): at the paper's
 # 0.5 N contact and 0.1 N force noise such tissue leaves little signal in a
 # 3 mm probe. The baselines here are chosen so that the paper's protocol
-# reads a line-fit slope of about 500 N/m on the silicone-like organ (0.5 N
-# is reached about 1.8 mm deep, 3 mm gives about 1.4 N, and Example 2's
-# 0.1 N noise is 7 % of the signal) and about 400 N/m on the liver-like lobe.
+# reads a line-fit slope of several hundred N/m (0.5 N is reached a couple of
+# millimetres deep, and Example 2's 0.1 N noise is under a tenth of the
+# signal). What a modulus reads depends on the tetrahedral mesh too (Drake's
+# field is E dist / H, H the mesh's deepest vertex): `python -m
+# analysis.bench_tetmesh` prints each scenario's ground-truth median with
+# each mesher.
 # The features' moduli give the real data's contrasts, 3x to 10x over the
 # baseline (the silicone set's features read 8x and 25x, the liver's 2x-4x).
 #

@@ -2,12 +2,23 @@
 
 Drake replaces a compliant ``.obj`` by its convex hull, so a non-convex organ
 needs a tetrahedral ``.vtk``. This module tetrahedralizes a closed triangle
-surface with TetGen (boundary-preserving: the mesh's boundary is the input
-surface, subdivided only on its own facets), orients every tetrahedron the
-way Drake's ``VolumeMesh`` expects, removes the tetrahedra whose four
-vertices all lie on the boundary (Drake gives them zero pressure: holes in
-the field) with ``RefineVolumeMeshIntoVtkFileContents``, and caches the
-result by content, so the same surface and settings are meshed once.
+surface with one of two meshers:
+
+- ``ftetwild`` (the default; fTetWild through the ``wildmeshing`` package,
+  MPL-2.0): the boundary stays within an envelope of the input surface
+  (``FTETWILD_EPSILON`` of the box diagonal; measured within 0.1 mm over
+  the scenarios' ROIs by ``analysis/bench_tetmesh.py``), robust to
+  self-intersecting input;
+- ``tetgen`` (opt-in, ``pip install -e .[tetgen]``; TetGen's core is
+  AGPL-3.0, and a toolkit shipped with it inherits that licence):
+  boundary-preserving, the mesh's boundary is the input surface,
+  subdivided only on its own facets.
+
+It orients every tetrahedron the way Drake's ``VolumeMesh`` expects,
+removes the tetrahedra whose four vertices all lie on the boundary (Drake
+gives them zero pressure: holes in the field) with
+``RefineVolumeMeshIntoVtkFileContents``, and caches the result by content,
+so the same surface and settings are meshed once.
 
 Drake's pressure field on such a mesh is p = E * dist(v, boundary) / H at
 each vertex v, linear inside each tetrahedron, with H the largest such
@@ -26,7 +37,19 @@ import numpy as np
 import trimesh
 
 # Bump when the meshing changes, so cached files of an older version are not used.
-_VERSION = "tet-1"
+_VERSION = "tet-3"
+
+MESHERS = ("ftetwild", "tetgen")
+DEFAULT_MESHER = "ftetwild"
+# fTetWild's envelope: the boundary stays within this fraction of the
+# surface's bounding-box diagonal of the input (0.07 mm on the 138 mm phantom).
+FTETWILD_EPSILON = 5e-4
+# ... and its ideal edge length, as a fraction of the same diagonal; the
+# tetrahedra are made no larger than ``max_volume`` allows either, nor than
+# FTETWILD_THIN of the surface's thinnest extent (a 4 mm artery is resolved
+# by 1 mm tetrahedra, not spanned by one).
+FTETWILD_EDGE = 0.05
+FTETWILD_THIN = 0.25
 
 
 class TetMeshError(ValueError):
@@ -78,7 +101,68 @@ def repair_self_intersections(mesh):
     return fixed, pairs
 
 
-def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
+def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False, mesher=DEFAULT_MESHER):
+    """Tetrahedralize a closed surface with ``mesher`` (see the module docstring).
+
+    Args:
+        mesh: Closed trimesh.Trimesh, m.
+        max_volume: Largest tetrahedron volume, m^3.
+        min_ratio: TetGen's radius-edge quality bound (the ``q`` switch).
+        repaired: Internal: the surface is already a repaired outer hull.
+        mesher: "ftetwild" or "tetgen".
+
+    Returns:
+        (vertices (n, 3) m, tetrahedra (k, 4) int), oriented for Drake.
+    """
+    if mesher == "ftetwild":
+        check_closed(mesh)
+        return _ftetwild(mesh, max_volume)
+    if mesher != "tetgen":
+        raise TetMeshError(f"unknown mesher {mesher!r}: use one of {', '.join(MESHERS)}")
+    return _tetgen(mesh, max_volume, min_ratio, repaired)
+
+
+def _ftetwild(mesh, max_volume):
+    """fTetWild (wildmeshing): the boundary within the envelope of the surface."""
+    try:
+        import wildmeshing
+    except ImportError as err:
+        raise TetMeshError(
+            f"the ftetwild mesher needs the wildmeshing package ({err}): pip install wildmeshing"
+        ) from None
+    scale = 1e3  # in mm, as for TetGen
+    diagonal = float(np.linalg.norm(mesh.extents))
+    # A regular tetrahedron of volume V has edges (6 sqrt(2) V)^(1/3).
+    thin = FTETWILD_THIN * float(np.min(_principal_extents(mesh)))
+    edge = min(FTETWILD_EDGE * diagonal, (6 * np.sqrt(2) * max_volume) ** (1 / 3), thin) / diagonal
+    with _quiet_stdout():  # it prints its thread count, whatever the log level
+        tetra = wildmeshing.Tetrahedralizer(
+            epsilon=FTETWILD_EPSILON, edge_length_r=edge, coarsen=False, max_threads=0
+        )
+        tetra.set_log_level(6)
+        tetra.set_mesh(
+            np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)
+        )
+        tetra.tetrahedralize()
+        vertices, tets = tetra.get_tet_mesh()[:2]
+    vertices = np.asarray(vertices, dtype=float) / scale
+    tets = np.asarray(tets, dtype=np.int64)
+    if len(tets) == 0:
+        raise TetMeshError("fTetWild made no tetrahedra of the surface: is it closed?")
+    return vertices, orient_for_drake(vertices, tets)
+
+
+def _principal_extents(mesh):
+    """The surface's extents along its principal axes (a diagonal tube's
+    thickness, not its bounding box's), m."""
+    points = np.asarray(mesh.vertices, dtype=float)
+    centred = points - points.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    projected = centred @ axes.T
+    return projected.max(axis=0) - projected.min(axis=0)
+
+
+def _tetgen(mesh, max_volume, min_ratio=2.0, repaired=False):
     """Boundary-preserving quality tetrahedralization with TetGen.
 
     Args:
@@ -94,7 +178,13 @@ def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
     Returns:
         (vertices (n, 3) m, tetrahedra (k, 4) int), oriented for Drake.
     """
-    import tetgen
+    try:
+        import tetgen
+    except ImportError as err:
+        raise TetMeshError(
+            f"the tetgen mesher needs the tetgen package ({err}): pip install -e '.[tetgen]' "
+            "(TetGen's core is AGPL-3.0), or use the default mesher, ftetwild"
+        ) from None
 
     check_closed(mesh)
     # TetGen's tolerances are relative, but work in mm anyway: its output is
@@ -126,7 +216,7 @@ def tetrahedralize(mesh, max_volume, min_ratio=2.0, repaired=False):
             "hull instead (the same surface, less the parts inside it)",
             stacklevel=2,
         )
-        return tetrahedralize(fixed, max_volume, min_ratio, repaired=True)
+        return _tetgen(fixed, max_volume, min_ratio, repaired=True)
     vertices = np.asarray(vertices, dtype=float) / scale
     tets = np.asarray(tets, dtype=np.int64)
     return vertices, orient_for_drake(vertices, tets)
@@ -172,7 +262,9 @@ def vtk_text(vertices, tets):
     return "\n".join(lines) + "\n"
 
 
-def compliant_mesh_files(mesh, max_volume, name="tissue", directory=None, min_ratio=2.0):
+def compliant_mesh_files(
+    mesh, max_volume, name="tissue", directory=None, min_ratio=2.0, mesher=DEFAULT_MESHER
+):
     """The tetrahedral ``.vtk`` and the visual ``.obj`` of a surface, cached by content.
 
     Args:
@@ -181,6 +273,7 @@ def compliant_mesh_files(mesh, max_volume, name="tissue", directory=None, min_ra
         name: Prefix of the file names.
         min_ratio: TetGen's radius-edge quality bound.
         directory: Cache folder (default ``cache_dir()``).
+        mesher: "ftetwild" (default) or "tetgen".
 
     Returns:
         dict with ``vtk`` and ``obj`` paths, ``key`` (the content hash),
@@ -194,13 +287,15 @@ def compliant_mesh_files(mesh, max_volume, name="tissue", directory=None, min_ra
     h.update(_VERSION.encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    h.update(f"{max_volume:.9g} {min_ratio:.6g}".encode())
+    h.update(f"{max_volume:.9g} {min_ratio:.6g} {mesher}".encode())
+    if mesher == "ftetwild":
+        h.update(f"{FTETWILD_EPSILON:.6g} {FTETWILD_EDGE:.6g} {FTETWILD_THIN:.6g}".encode())
     key = h.hexdigest()[:16]
     vtk = os.path.join(directory, f"{name}-{key}.vtk")
     obj = os.path.join(directory, f"{name}-{key}.obj")
     cached = os.path.exists(vtk) and os.path.exists(obj)
     if not cached:
-        vertices, tets = tetrahedralize(mesh, max_volume, min_ratio)
+        vertices, tets = tetrahedralize(mesh, max_volume, min_ratio, mesher=mesher)
         raw = vtk_text(vertices, tets)
         refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
         _atomic_write(vtk, refined)

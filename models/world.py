@@ -122,6 +122,7 @@ def AddTissue(
     max_tet_volume=2e-8,
     name="organ",
     resolution_hint=2e-3,
+    mesher="ftetwild",
     feature_meshes=None,
 ):
     """Add an organ as compliant hydroelastic tissue anchored to the world.
@@ -139,6 +140,7 @@ def AddTissue(
         features: ``StiffFeature`` objects (see models.scenarios).
         dissipation: Hunt-Crossley dissipation, s/m.
         max_tet_volume: Largest tetrahedron of the tissue mesh, m^3.
+        mesher: The tetrahedralizer, "ftetwild" or "tetgen" (models.tetmesh).
         name: Geometry name of the organ.
         resolution_hint: Ignored by Drake for a .vtk; kept for primitives.
         feature_meshes: The features' surfaces in C, if already made (e.g. by
@@ -158,7 +160,7 @@ def AddTissue(
         tissue.features.append((fname, fmesh, feature.modulus_Pa))
         parts.append((fname, fmesh, feature.modulus_Pa, min(max_tet_volume, fmesh.volume / 20)))
     for pname, pmesh, E, vol in parts:
-        files = compliant_mesh_files(pmesh, vol, name=pname)
+        files = compliant_mesh_files(pmesh, vol, name=pname, mesher=mesher)
         tissue.files[pname] = files
         props = _contact_properties(dissipation)
         AddCompliantHydroelasticProperties(
@@ -204,6 +206,7 @@ def populate_world(plant, scenario, organ_C=None):
         o.dissipation_s_per_m,
         o.max_tet_volume_m3,
         feature_meshes=feature_meshes,
+        mesher=o.mesher,
     )
     return robot, tissue
 

@@ -11,22 +11,15 @@ few times those, tight enough to catch a rule applied differently (a touch
 import numpy as np
 import pytest
 
-from analysis.fidelity import design_targets, stiffness
-from diagrams.station import MakeProbingStation, RunPalpation
-from models.scenarios import LoadScenario, organ_mesh
+from analysis.fidelity import probe_both, stiffness
+from models.scenarios import LoadScenario
 
 
 @pytest.mark.parametrize("name", ["silicone_artery"])
 def test_both_fidelities_agree_at_the_same_targets(name):
-    scenario = LoadScenario(name)
-    mesh = organ_mesh(scenario)
-    targets = design_targets(scenario)
-    runs = {}
-    for fidelity in ("dynamic", "quasistatic"):
-        station = MakeProbingStation(scenario, targets, fidelity, organ_C=mesh)
-        runs[fidelity], _, _ = RunPalpation(station, len(targets))
+    runs = probe_both(LoadScenario(name))
     contact, normal, k = [], [], []
-    for a, b in zip(runs["dynamic"], runs["quasistatic"], strict=True):
+    for a, b in zip(runs["dynamic"][0], runs["quasistatic"][0], strict=True):
         assert a.status == b.status == "ok", (a.note, b.note)
         assert a.n_samples == b.n_samples == 10
         contact.append(np.linalg.norm(a.contact_point - b.contact_point))

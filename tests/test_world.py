@@ -328,41 +328,52 @@ def read_vtk(path):
     return points, cells
 
 
-def test_collision_surface_is_the_organ_mesh_and_is_cached(scenarios, tmp_path):
+def boundary_of(vtk_path):
+    """The boundary faces of a tetrahedral .vtk, as a trimesh."""
+    points, tets = read_vtk(vtk_path)
+    faces = np.vstack(
+        [tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]], tets[:, [1, 2, 3]]]
+    )
+    _, inverse, counts = np.unique(
+        np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True
+    )
+    return trimesh.Trimesh(points, faces[counts[inverse.ravel()] == 1], process=False)
+
+
+@pytest.mark.parametrize("mesher", ["ftetwild", "tetgen"])
+def test_collision_surface_is_the_organ_mesh_and_is_cached(scenarios, tmp_path, mesher):
     from models.tetmesh import compliant_mesh_files
 
+    if mesher == "tetgen":
+        pytest.importorskip("tetgen", reason="the opt-in TetGen mesher: pip install -e .[tetgen]")
     s = scenarios["silicone_artery"]
     mesh = organ_mesh(s)
-    first = compliant_mesh_files(mesh, s.organ.max_tet_volume_m3, directory=str(tmp_path))
-    again = compliant_mesh_files(mesh, s.organ.max_tet_volume_m3, directory=str(tmp_path))
+    volume = s.organ.max_tet_volume_m3
+
+    def files(m):
+        return compliant_mesh_files(m, volume, directory=str(tmp_path), mesher=mesher)
+
+    first, again = files(mesh), files(mesh)
     assert not first["cached"] and again["cached"] and again["vtk"] == first["vtk"]
     moved = mesh.copy().apply_translation([1e-4, 0, 0])
-    assert (
-        compliant_mesh_files(moved, s.organ.max_tet_volume_m3, directory=str(tmp_path))["key"]
-        != first["key"]
-    )
-    points, tets = read_vtk(first["vtk"])
-    faces = np.sort(
-        np.vstack(
-            [tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]], tets[:, [1, 2, 3]]]
-        ),
-        axis=1,
-    )
-    unique, counts = np.unique(faces, axis=0, return_counts=True)
-    boundary = points[np.unique(unique[counts == 1])]
-    # Over the probed top (the ROI and a probe's radius around it, in C) every
-    # boundary point of the tetrahedra is on the organ surface; elsewhere TetGen
-    # may merge nearly coplanar coarse facets, within a fraction of a mm.
-    _, distance, _ = trimesh.proximity.closest_point(mesh, boundary)
-    top = (np.hypot(boundary[:, 0], boundary[:, 1]) < 0.035) & (boundary[:, 2] > -0.01)
-    assert top.sum() > 500
-    assert distance[top].max() < 1e-6, (
-        f"over the ROI the collision surface is {distance[top].max() * 1e3:.4f} mm off the mesh"
-    )
-    assert distance.max() < 0.5e-3
-    # ... and every vertex of the top is a boundary point (nothing was cut off).
-    from scipy.spatial import cKDTree
-
+    assert files(moved)["key"] != first["key"]
+    surface = boundary_of(first["vtk"])
+    assert surface.is_watertight, "the tetrahedra's boundary is a closed surface"
+    boundary = surface.vertices[np.unique(surface.faces)]
+    # Over the probed top (the ROI and a probe's radius around it, in C), both
+    # ways: the organ's surface to the collision surface, and back.
     v = mesh.vertices
-    gap, _ = cKDTree(boundary).query(v[(np.hypot(v[:, 0], v[:, 1]) < 0.035) & (v[:, 2] > -0.01)])
-    assert gap.max() < 1e-6
+    top_v = v[(np.hypot(v[:, 0], v[:, 1]) < 0.035) & (v[:, 2] > -0.01)]
+    _, to_boundary, _ = trimesh.proximity.closest_point(surface, top_v)
+    _, to_organ, _ = trimesh.proximity.closest_point(mesh, boundary)
+    top = (np.hypot(boundary[:, 0], boundary[:, 1]) < 0.035) & (boundary[:, 2] > -0.01)
+    assert top.sum() > 300 and len(top_v) > 500
+    bound = 1e-6 if mesher == "tetgen" else 0.1e-3  # TetGen keeps the input's vertices
+    assert to_boundary.max() < bound, (
+        f"{mesher}: an organ point of the ROI is {to_boundary.max() * 1e3:.4f} mm off the "
+        "collision surface"
+    )
+    assert to_organ[top].max() < bound
+    # Elsewhere TetGen may merge nearly coplanar coarse facets, and fTetWild
+    # keeps its boundary within its envelope: within a fraction of a mm.
+    assert to_organ.max() < 0.5e-3
