@@ -135,16 +135,24 @@ def _ftetwild(mesh, max_volume):
     # A regular tetrahedron of volume V has edges (6 sqrt(2) V)^(1/3).
     thin = FTETWILD_THIN * float(np.min(_principal_extents(mesh)))
     edge = min(FTETWILD_EDGE * diagonal, (6 * np.sqrt(2) * max_volume) ** (1 / 3), thin) / diagonal
-    with _quiet_stdout():  # it prints its thread count, whatever the log level
-        tetra = wildmeshing.Tetrahedralizer(
-            epsilon=FTETWILD_EPSILON, edge_length_r=edge, coarsen=False, max_threads=0
-        )
-        tetra.set_log_level(6)
-        tetra.set_mesh(
-            np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int32)
-        )
-        tetra.tetrahedralize()
-        vertices, tets = tetra.get_tet_mesh()[:2]
+    # It prints its thread count whatever the log level, and writes
+    # __tracked_surface.stl into the working directory: both kept out of sight.
+    with _quiet_stdout(), tempfile.TemporaryDirectory() as scratch:
+        cwd = os.getcwd()
+        os.chdir(scratch)
+        try:
+            tetra = wildmeshing.Tetrahedralizer(
+                epsilon=FTETWILD_EPSILON, edge_length_r=edge, coarsen=False, max_threads=0
+            )
+            tetra.set_log_level(6)
+            tetra.set_mesh(
+                np.asarray(mesh.vertices, dtype=float) * scale,
+                np.asarray(mesh.faces, dtype=np.int32),
+            )
+            tetra.tetrahedralize()
+            vertices, tets = tetra.get_tet_mesh()[:2]
+        finally:
+            os.chdir(cwd)
     vertices = np.asarray(vertices, dtype=float) / scale
     tets = np.asarray(tets, dtype=np.int64)
     if len(tets) == 0:

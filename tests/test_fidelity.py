@@ -2,9 +2,9 @@
 on the contact point, the normal and the stiffness (noise-free tissue).
 
 Measured with ``python -m analysis.fidelity`` on the 19 design targets of each
-noise-free scenario: contact points 13 to 28 um apart (max), normals within
-0.3 degrees, stiffness within -10.4 % to +2.0 % (the worst where the servo
-falls short over the artery; median 0.8 % or less). The bounds below are a
+noise-free scenario (default mesher): contact points 17 to 27 um apart (max),
+normals within 0.3 degrees, stiffness within -11.8 % to +1.9 % (the worst
+where the servo falls short over a stiff feature). The bounds below are a
 few times those, tight enough to catch a rule applied differently (a touch
 0.1 mm off, a step miscounted, a normal from another hold)."""
 

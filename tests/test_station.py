@@ -64,8 +64,10 @@ def test_quasistatic_silicone_artery_with_the_paper_budget_registers_and_finds_t
     assert main(["run", "silicone_artery", "--fidelity", "quasistatic", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["probes"] == 119 and summary["registration_error"] is None
-    assert summary["registration_rms_mm"] <= 1.0
-    assert summary["map"]["iou"] >= 0.5
+    # Measured 0.24 mm and IoU 0.88 (seeds 0-4: 0.20-0.37 mm, 0.81-0.88); the
+    # paper's depth model d = F / c gave 2.1 mm on such a log.
+    assert summary["registration_rms_mm"] <= 0.5
+    assert summary["map"]["iou"] >= 0.75
     # Aimed by the registered CAD normal, the ball touches where EI chose.
     assert summary["aiming_miss_mm"]["median"] < 1.0
     assert (out / "registration.png").stat().st_size > 20_000

@@ -341,8 +341,14 @@ def boundary_of(vtk_path):
 
 
 @pytest.mark.parametrize("mesher", ["ftetwild", "tetgen"])
-def test_collision_surface_is_the_organ_mesh_and_is_cached(scenarios, tmp_path, mesher):
+def test_collision_surface_is_the_organ_mesh_and_is_cached(
+    scenarios, tmp_path, mesher, monkeypatch
+):
     from models.tetmesh import compliant_mesh_files
+
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)  # the meshers write scratch files: not here
 
     if mesher == "tetgen":
         pytest.importorskip("tetgen", reason="the opt-in TetGen mesher: pip install -e .[tetgen]")
@@ -355,6 +361,7 @@ def test_collision_surface_is_the_organ_mesh_and_is_cached(scenarios, tmp_path, 
 
     first, again = files(mesh), files(mesh)
     assert not first["cached"] and again["cached"] and again["vtk"] == first["vtk"]
+    assert not list(cwd.iterdir()), f"{mesher} left {list(cwd.iterdir())} in the working folder"
     moved = mesh.copy().apply_translation([1e-4, 0, 0])
     assert files(moved)["key"] != first["key"]
     surface = boundary_of(first["vtk"])
