@@ -255,6 +255,17 @@ def run_session(
             "estimator_per_probe_max": float(np.max(latency)) if len(latency) else None,
         },
         "peak_memory_mb": _peak_memory_mb(),
+        # The tissue's tetrahedral meshes (from the mesh cache; the default
+        # mesher is not deterministic, so a fresh cache may mesh anew).
+        "tissue_meshes": {
+            name: {
+                "mesher": scenario.organ.mesher,
+                "tetrahedra": f["tetrahedra"],
+                "digest": f["digest"],
+                "file": f["vtk"],
+            }
+            for name, f in probe.tissue.files.items()
+        },
     }
     outputs = ["probes.csv (written as it went)", "summary.json", "curve.csv"]
     if not figures:

@@ -8,11 +8,15 @@ surface with one of two meshers:
   MPL-2.0): the boundary stays within an envelope of the input surface
   (``FTETWILD_EPSILON`` of the box diagonal; measured within 0.1 mm over
   the scenarios' ROIs by ``analysis/bench_tetmesh.py``), robust to
-  self-intersecting input;
+  self-intersecting input. It is not deterministic: the same surface
+  meshed twice gives slightly different tetrahedra (and a probe reads
+  a little differently). A mesh is made once per cache and reused, each
+  file's ``digest`` says which one a run used, and copying the cache
+  (``$PALPATION_CACHE``) reproduces a run on another machine;
 - ``tetgen`` (opt-in, ``pip install -e .[tetgen]``; TetGen's core is
   AGPL-3.0, and a toolkit shipped with it inherits that licence):
   boundary-preserving, the mesh's boundary is the input surface,
-  subdivided only on its own facets.
+  subdivided only on its own facets; deterministic.
 
 It orients every tetrahedron the way Drake's ``VolumeMesh`` expects,
 removes the tetrahedra whose four vertices all lie on the boundary (Drake
@@ -301,15 +305,44 @@ def compliant_mesh_files(
     key = h.hexdigest()[:16]
     vtk = os.path.join(directory, f"{name}-{key}.vtk")
     obj = os.path.join(directory, f"{name}-{key}.obj")
-    cached = os.path.exists(vtk) and os.path.exists(obj)
-    if not cached:
-        vertices, tets = tetrahedralize(mesh, max_volume, min_ratio, mesher=mesher)
-        raw = vtk_text(vertices, tets)
-        refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
-        _atomic_write(vtk, refined)
-        _atomic_write(obj, trimesh.exchange.obj.export_obj(mesh, include_normals=True))
+    # One process meshes a surface, the others wait and read its files:
+    # fTetWild is not deterministic (the same surface meshed twice gives
+    # slightly different tetrahedra), so two workers of one sweep must not
+    # each make their own.
+    with _locked(os.path.join(directory, f"{name}-{key}.lock")):
+        cached = os.path.exists(vtk) and os.path.exists(obj)
+        if not cached:
+            vertices, tets = tetrahedralize(mesh, max_volume, min_ratio, mesher=mesher)
+            raw = vtk_text(vertices, tets)
+            refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
+            _atomic_write(vtk, refined)
+            _atomic_write(obj, trimesh.exchange.obj.export_obj(mesh, include_normals=True))
     n_tets = _count_cells(vtk)
-    return {"vtk": vtk, "obj": obj, "key": key, "cached": cached, "tetrahedra": n_tets}
+    with open(vtk, "rb") as f:
+        digest = hashlib.sha1(f.read()).hexdigest()[:16]
+    return {
+        "vtk": vtk,
+        "obj": obj,
+        "key": key,
+        "cached": cached,
+        "tetrahedra": n_tets,
+        # The tetrahedra's own content: what a run's tissue was, to compare
+        # runs made with different caches.
+        "digest": digest,
+    }
+
+
+@contextlib.contextmanager
+def _locked(path):
+    """An exclusive lock on ``path`` across processes (POSIX flock)."""
+    import fcntl
+
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _memory_source(text):

@@ -36,6 +36,10 @@ def test_palpate_run_writes_its_outputs_and_names_bad_scenarios(tmp_path, capsys
     summary = json.loads((out / "summary.json").read_text())
     assert summary["probes"] == 3 and summary["statuses"] == {"ok": 3}
     assert summary["true_parameters"]["x_mm"] == pytest.approx(5.0)
+    # Which tetrahedra the tissue was (the default mesher is not deterministic).
+    meshes = summary["tissue_meshes"]
+    assert set(meshes) == {"organ", "organ_feature0_tube"}
+    assert all(len(m["digest"]) == 16 and m["tetrahedra"] > 100 for m in meshes.values())
     assert len(read_probe_log(out / "probes.csv")) == 3
     for figure in ("ground_truth.png", "estimate.png"):
         assert (out / figure).stat().st_size > 10_000
