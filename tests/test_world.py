@@ -384,3 +384,27 @@ def test_collision_surface_is_the_organ_mesh_and_is_cached(
     # Elsewhere TetGen may merge nearly coplanar coarse facets, and fTetWild
     # keeps its boundary within its envelope: within a fraction of a mm.
     assert to_organ.max() < 0.5e-3
+
+
+def test_two_processes_meshing_one_surface_share_one_mesh(tmp_path):
+    # fTetWild is not deterministic: without the cache's lock, two workers
+    # of a sweep meshing the same organ would each simulate their own tissue.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, trimesh\n"
+        "from models.tetmesh import compliant_mesh_files\n"
+        "m = trimesh.creation.icosphere(subdivisions=3, radius=0.02)\n"
+        f"f = compliant_mesh_files(m, 1e-6, name='s', directory={str(tmp_path)!r})\n"
+        "print(f['digest'], f['cached'])\n"
+    )
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], cwd=repo, stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=300)[0].split()[-2:] for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert outs[0][0] == outs[1][0], f"two meshes of one surface: {outs}"
+    assert sorted(o[1] for o in outs) == ["False", "True"], "one made it, the other read it"
