@@ -85,10 +85,12 @@ def test_the_field_is_uniform_on_the_slab_and_drops_at_its_side_wall(slab):
     centre = slab.pressure_gradient([0.0, 0.0, 0.0], [0, 0, 1])
     assert centre == pytest.approx(g, rel=0.01)
     # 3 mm from the side wall the field feels that boundary too (zero pressure
-    # on every boundary face): a probe there reads softer.
+    # on every boundary face): a probe there reads softer. How much depends on
+    # the tetrahedra by the wall: 0.70 or 0.80 of the middle over four fresh
+    # fTetWild meshes of this slab (it is not deterministic), lower with TetGen.
     edge = slab.force([0.037, 0.0, 9e-3 - 2e-3])[2]
     middle = slab.force([0.0, 0.0, 9e-3 - 2e-3])[2]
-    assert edge < 0.8 * middle
+    assert edge < 0.9 * middle
 
 
 @pytest.fixture(scope="module")
