@@ -12,7 +12,9 @@ surface with one of two meshers:
   meshed twice gives slightly different tetrahedra (and a probe reads
   a little differently). A mesh is made once per cache and reused, each
   file's ``digest`` says which one a run used, and copying the cache
-  (``$PALPATION_CACHE``) reproduces a run on another machine;
+  (``$PALPATION_CACHE``) reproduces a run on another machine. The package's
+  four scenarios ship their tetrahedra (``models/meshes/``): every machine
+  simulates the same tissue for them;
 - ``tetgen`` (opt-in, ``pip install -e .[tetgen]``; TetGen's core is
   AGPL-3.0, and a toolkit shipped with it inherits that licence):
   boundary-preserving, the mesh's boundary is the input surface,
@@ -44,6 +46,10 @@ import trimesh
 _VERSION = "tet-3"
 
 MESHERS = ("ftetwild", "tetgen")
+# Tetrahedra shipped with the package (the four scenarios' organs and
+# features), by the cache's file names: a cache without a surface's mesh
+# takes the shipped one before it meshes anew.
+SHIPPED_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "meshes")
 DEFAULT_MESHER = "ftetwild"
 # fTetWild's envelope: the boundary stays within this fraction of the
 # surface's bounding-box diagonal of the input (0.07 mm on the 138 mm phantom).
@@ -312,9 +318,16 @@ def compliant_mesh_files(
     with _locked(os.path.join(directory, f"{name}-{key}.lock")):
         cached = os.path.exists(vtk) and os.path.exists(obj)
         if not cached:
-            vertices, tets = tetrahedralize(mesh, max_volume, min_ratio, mesher=mesher)
-            raw = vtk_text(vertices, tets)
-            refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
+            shipped = os.path.join(SHIPPED_DIR, os.path.basename(vtk))
+            if os.path.exists(shipped):
+                # The package's scenarios ship the tetrahedra their reported
+                # numbers were made with (the default mesher is not deterministic).
+                with open(shipped) as f:
+                    refined = f.read()
+            else:
+                vertices, tets = tetrahedralize(mesh, max_volume, min_ratio, mesher=mesher)
+                raw = vtk_text(vertices, tets)
+                refined = RefineVolumeMeshIntoVtkFileContents(_memory_source(raw))
             _atomic_write(vtk, refined)
             _atomic_write(obj, trimesh.exchange.obj.export_obj(mesh, include_normals=True))
     n_tets = _count_cells(vtk)

@@ -163,10 +163,10 @@ def test_one_probe_on_each_organ(name, target):
 
 
 ARTERY_DIP = (
-    "known defect of the default mesher, on some of its (not deterministic) meshes of the "
-    "artery: over the stiffest spot the dynamic probe's force dips at the last step (measured "
-    "6.34 then 5.70 N at 2.7 and 3.0 mm) where static posing at the same poses rises (6.60, "
-    "7.26 N); with TetGen's mesh it rises"
+    "known defect of the default mesher, on the shipped mesh of the artery (and some of "
+    "fTetWild's other, not deterministic, meshes of it): over the stiffest spot the dynamic "
+    "probe's force dips at the last step (measured 6.34 then 5.70 N at 2.7 and 3.0 mm) where "
+    "static posing at the same poses rises (6.60, 7.26 N); with TetGen's mesh it rises"
 )
 
 
@@ -175,7 +175,7 @@ ARTERY_DIP = (
     [
         ("multimodal", "ftetwild"),
         pytest.param(
-            "silicone_artery", "ftetwild", marks=pytest.mark.xfail(strict=False, reason=ARTERY_DIP)
+            "silicone_artery", "ftetwild", marks=pytest.mark.xfail(strict=True, reason=ARTERY_DIP)
         ),
         ("liver_inclusion", "ftetwild"),
         ("silicone_artery", "tetgen"),

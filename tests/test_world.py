@@ -410,3 +410,20 @@ def test_two_processes_meshing_one_surface_share_one_mesh(tmp_path):
     assert all(p.returncode == 0 for p in procs)
     assert outs[0][0] == outs[1][0], f"two meshes of one surface: {outs}"
     assert sorted(o[1] for o in outs) == ["False", "True"], "one made it, the other read it"
+
+
+def test_the_package_scenarios_ship_their_tetrahedra(tmp_path):
+    # Every machine simulates the same tissue for the package's scenarios: an
+    # empty cache takes the shipped mesh rather than meshing anew.
+    import hashlib
+
+    from models.tetmesh import SHIPPED_DIR, compliant_mesh_files
+
+    s = LoadScenario("silicone_artery")
+    files = compliant_mesh_files(
+        organ_mesh(s), s.organ.max_tet_volume_m3, name="organ", directory=str(tmp_path)
+    )
+    shipped = os.path.join(SHIPPED_DIR, os.path.basename(files["vtk"]))
+    assert os.path.exists(shipped), "the shipped meshes are out of date: see models/meshes"
+    with open(shipped, "rb") as f:
+        assert files["digest"] == hashlib.sha1(f.read()).hexdigest()[:16]
