@@ -116,6 +116,9 @@ def finish_recording(
     return len(html.encode())
 
 
+# How long one headless Chromium screenshot may take, s.
+SCREENSHOT_TIMEOUT_S = 120
+
 CHROMIUM_FLAGS = (
     "--headless",
     "--no-sandbox",
@@ -175,20 +178,29 @@ def screenshot(html_path, png_path, wait_ms=8000, size=(1200, 900), chromium=Non
             page = os.path.join(profile, "at_end.html")
             with open(page, "w") as f:
                 f.write(html.replace("</body>", _SEEK_END + "</body>", 1))
-        result = subprocess.run(
-            [
-                chromium,
-                *CHROMIUM_FLAGS,
-                f"--user-data-dir={profile}",
-                f"--window-size={size[0]},{size[1]}",
-                f"--virtual-time-budget={int(wait_ms)}",
-                f"--screenshot={png_path}",
-                "file://" + page,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        command = [
+            chromium,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={profile}",
+            f"--window-size={size[0]},{size[1]}",
+            f"--virtual-time-budget={int(wait_ms)}",
+            f"--screenshot={png_path}",
+            "file://" + page,
+        ]
+        # Headless Chromium now and then never exits (seen once in five runs
+        # of the test suite, where it takes 10 to 30 s): try again once.
+        for attempt in range(2):
+            try:
+                result = subprocess.run(
+                    command, capture_output=True, text=True, timeout=SCREENSHOT_TIMEOUT_S
+                )
+                break
+            except subprocess.TimeoutExpired:
+                if attempt == 1:
+                    raise RuntimeError(
+                        f"chromium did not finish a screenshot of {html_path} within "
+                        f"{SCREENSHOT_TIMEOUT_S} s, twice"
+                    ) from None
     if not os.path.exists(png_path):
         raise RuntimeError(f"chromium wrote no screenshot: {result.stderr[-2000:]}")
     return png_path
