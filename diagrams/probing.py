@@ -106,9 +106,7 @@ class ProbeRecordLogger(LeafSystem):
         records = self._records(context)
         if done > len(records):
             record = self._record.Eval(context)
-            state.get_mutable_abstract_state(self._state).set_value(
-                _Records((*records, record))
-            )
+            state.get_mutable_abstract_state(self._state).set_value(_Records((*records, record)))
 
     def Write(self, context):
         records = self._records(context)
@@ -328,13 +326,8 @@ def budget_monitor(diagram, n_probes):
     ``n_probes`` probes done by the prober, logged by the logger and learned
     from by the target source (all read from the simulation's Context,
     through the station's exported ports)."""
-    ports = [
-        diagram.GetOutputPort(name)
-        for name in ("prober.probes_done", "logger.records_logged")
-        + tuple(
-            n for n in ("estimator.probes_observed",) if diagram.HasOutputPort(n)
-        )
-    ]
+    names = ("prober.probes_done", "logger.records_logged", "estimator.probes_observed")
+    ports = [diagram.GetOutputPort(n) for n in names if diagram.HasOutputPort(n)]
 
     def monitor(context):
         if all(port.Eval(context)[0] >= n_probes for port in ports):

@@ -71,7 +71,6 @@ class StaticProbe:
         rather than changing this object's."""
         return PosedQuery(self)
 
-
     def show(self, p_WB, t):
         """Draw the probe posed at ``p_WB`` with its contact, at time ``t``
         (the frame's time in a Meshcat recording)."""

@@ -49,6 +49,7 @@ from systems.procedure import (
     probe_record,
     sensor_fault,
     step_point,
+    touch_extra,
     touch_threshold,
 )
 
@@ -300,7 +301,7 @@ class QuasistaticProber(LeafSystem):
             advance.append(u_start - u)
             forces.append(sample)
             window = (window + [sample])[-3:]
-            if len(window) == 3 and np.mean(window) > self._touch * c.touch_fit_extra:
+            if len(window) == 3 and np.mean(window) > self._touch * touch_extra(c):
                 return u_start - touch_onset(advance, forces, c.touch_onset_power)
             u -= self._touch_step
         return None

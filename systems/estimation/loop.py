@@ -135,7 +135,6 @@ class PalpationLoop:
         registration: The last ``RegistrationResult``, or None.
         registration_error: The last failed attempt's message, or None.
         desired: The contact point chosen for each target, (x, y), m.
-        targets: Where each probe was aimed, (x, y), m.
         gp_samples: The GP's sample count after each record (the map after
             probe k is the GP on its first ``gp_samples[k - 1]`` samples).
     """
@@ -174,16 +173,7 @@ class PalpationLoop:
         self.registration = None
         self.registration_error = None
         self.desired = []
-        self.targets = []
         self.gp_samples = []
-
-    @property
-    def gp(self):
-        return self.planner.gp
-
-    @property
-    def n_observed(self):
-        return len(self.records)
 
     def next_target(self, available=None):
         """The (x, y) to aim the next probe at, m (see the module docstring).
@@ -201,7 +191,6 @@ class PalpationLoop:
         X_CR = None if self.registration is None else self.registration.transform
         aim, _, _ = aim_for_contact(desired, self.probe_radius, self.surface, X_CR, self.records)
         self.desired.append(desired)
-        self.targets.append(aim)
         return aim
 
     def observe(self, record):
@@ -256,11 +245,9 @@ class PalpationLoop:
         except RegistrationError as err:
             self.registration_error = str(err)
 
-    def stiffness_map(self, points=None):
-        """Posterior mean and std at ``points`` (default: the candidate grid), N/m."""
-        if points is None:
-            return self.planner.stiffness_map()
-        return self.gp.predict(np.asarray(points, dtype=float)[:, :2], return_std=True)
+    def stiffness_map(self):
+        """Posterior mean and std on the candidate grid, N/m."""
+        return self.planner.stiffness_map()
 
 
 def distinct(records):

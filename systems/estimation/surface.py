@@ -22,7 +22,6 @@ def _release_trees():
         model._tree = model._ray_tree = None
 
 
-
 class SurfaceModel:
     """A CAD surface mesh with exact closest-point queries and their normals.
 
