@@ -349,18 +349,11 @@ def _replay_figures(out, result):
 
 def cmd_scenarios(args):
     """List the scenarios of the package, or of a scenario file."""
-    from models.scenarios import SCENARIOS_FILE, LoadScenario, load_scenario, scenario_names
+    from models.scenarios import SCENARIOS_FILE, load_scenario, scenario_specs
 
     filename = args.file or SCENARIOS_FILE
-    names = scenario_names(filename)
-    for name in names:
-        if args.file is None:
-            s = LoadScenario(name)
-        elif names == [os.path.splitext(os.path.basename(filename))[0]]:
-            s = load_scenario(filename)
-        else:
-            s = load_scenario(f"{filename}:{name}")
-        print(f"{name:18s} {s.description}")
+    for name, spec in scenario_specs(filename):
+        print(f"{name:18s} {load_scenario(spec).description}")
     print(f"(from {filename})")
     return 0
 

@@ -22,6 +22,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 
 from models import organs
 from models.errors import ScenarioError
+from models.textfile import read_text_file
 from systems.estimation.loop import EstimatorConfig
 from systems.procedure import ProbingConfig
 
@@ -139,18 +140,9 @@ class Scenario:
 
 def _read_yaml(filename):
     """A scenario file's top-level mapping, or a ScenarioError saying what is wrong."""
-    if os.path.isdir(filename):
-        raise ScenarioError(f"{filename} is a folder: give a scenario file (YAML)")
-    if not os.path.exists(filename):
-        raise ScenarioError(f"no scenario file at {filename}")
+    text = read_text_file(filename, "scenario file", ScenarioError)
     try:
-        with open(filename, encoding="utf-8") as f:
-            f.read()
-        data = yaml_load(filename=filename)
-    except UnicodeDecodeError:
-        raise ScenarioError(
-            f"{filename} is not a text file: give a scenario file (YAML)"
-        ) from None
+        data = yaml_load(data=text)
     except RuntimeError as err:
         raise ScenarioError(f"{filename} is not valid YAML: {err}") from None
     if not isinstance(data, dict) or not data:
@@ -167,13 +159,21 @@ def is_single_scenario_file(data):
     return bool(set(data) & set(Scenario.__dataclass_fields__))
 
 
+def scenario_specs(filename=SCENARIOS_FILE):
+    """(name, spec for ``load_scenario``) of each scenario in a file, in order
+    (a file of one scenario: its stem, and the file itself)."""
+    data = _read_yaml(filename)
+    if is_single_scenario_file(data):
+        return [(os.path.splitext(os.path.basename(filename))[0], filename)]
+    if filename == SCENARIOS_FILE:
+        return [(name, name) for name in data]
+    return [(name, f"{filename}:{name}") for name in data]
+
+
 def scenario_names(filename=SCENARIOS_FILE):
     """The names of the scenarios in a file, in order (a file of one
     scenario: its stem)."""
-    data = _read_yaml(filename)
-    if is_single_scenario_file(data):
-        return [os.path.splitext(os.path.basename(filename))[0]]
-    return list(data.keys())
+    return [name for name, _ in scenario_specs(filename)]
 
 
 def split_scenario_spec(spec):

@@ -104,3 +104,18 @@ def test_the_readmes_liver_scenario_loads_the_shared_mesh():
     assert 0.15 < mesh.extents.max() < 0.25  # a 200 mm liver
     # The organ frame's origin is the surface point in the middle of the ROI.
     assert abs(mesh.vertices[:, 2].max() - 0.0) < 0.01
+
+
+def test_a_folder_or_a_binary_file_is_refused_with_what_to_give(tmp_path):
+    from diagrams.sweep import SweepError, load_sweep
+
+    folder = tmp_path / "folder.yaml"
+    folder.mkdir()
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ScenarioError, match="is a folder: give the scenario file"):
+        load_scenario(str(folder))
+    with pytest.raises(ScenarioError, match="not a text file: give a scenario file"):
+        load_scenario(str(binary))
+    with pytest.raises(SweepError, match="not a text file: give a sweep file"):
+        load_sweep(str(binary))

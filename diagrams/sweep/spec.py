@@ -130,15 +130,11 @@ def load_sweep(path):
     """
     import yaml
 
-    if os.path.isdir(path):
-        raise SweepError(f"{path} is a folder: give the sweep file (YAML) itself")
-    if not os.path.exists(path):
-        raise SweepError(f"no sweep file at {path}")
+    from models.textfile import read_text_file
+
+    text = read_text_file(path, "sweep file", SweepError)
     try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except UnicodeDecodeError:
-        raise SweepError(f"{path} is not a text file: give a sweep file (YAML)") from None
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise SweepError(f"{path} is not valid YAML: {err}") from err
     return parse_sweep(data, source=path)
