@@ -147,22 +147,17 @@ def _ftetwild(mesh, max_volume):
     edge = min(FTETWILD_EDGE * diagonal, (6 * np.sqrt(2) * max_volume) ** (1 / 3), thin) / diagonal
     # It prints its thread count whatever the log level, and writes
     # __tracked_surface.stl into the working directory: both kept out of sight.
-    with _quiet_stdout(), tempfile.TemporaryDirectory() as scratch:
-        cwd = os.getcwd()
-        os.chdir(scratch)
-        try:
-            tetra = wildmeshing.Tetrahedralizer(
-                epsilon=FTETWILD_EPSILON, edge_length_r=edge, coarsen=False, max_threads=0
-            )
-            tetra.set_log_level(6)
-            tetra.set_mesh(
-                np.asarray(mesh.vertices, dtype=float) * scale,
-                np.asarray(mesh.faces, dtype=np.int32),
-            )
-            tetra.tetrahedralize()
-            vertices, tets = tetra.get_tet_mesh()[:2]
-        finally:
-            os.chdir(cwd)
+    with _in_scratch():
+        tetra = wildmeshing.Tetrahedralizer(
+            epsilon=FTETWILD_EPSILON, edge_length_r=edge, coarsen=False, max_threads=0
+        )
+        tetra.set_log_level(6)
+        tetra.set_mesh(
+            np.asarray(mesh.vertices, dtype=float) * scale,
+            np.asarray(mesh.faces, dtype=np.int32),
+        )
+        tetra.tetrahedralize()
+        vertices, tets = tetra.get_tet_mesh()[:2]
     vertices = np.asarray(vertices, dtype=float) / scale
     tets = np.asarray(tets, dtype=np.int64)
     if len(tets) == 0:
@@ -218,13 +213,8 @@ def _tetgen(mesh, max_volume, min_ratio=2.0, repaired=False):
     try:
         # TetGen prints progress on the C stdout and leaves files of skipped
         # faces in the working directory when it fails.
-        with _quiet_stdout(), tempfile.TemporaryDirectory() as scratch:
-            cwd = os.getcwd()
-            os.chdir(scratch)
-            try:
-                vertices, tets = tg.tetrahedralize(switches=switches)[:2]
-            finally:
-                os.chdir(cwd)
+        with _in_scratch():
+            vertices, tets = tg.tetrahedralize(switches=switches)[:2]
     except RuntimeError as err:
         if "self-intersection" not in str(err) or repaired:
             raise TetMeshError(f"TetGen failed on the surface: {err}") from err
@@ -238,6 +228,14 @@ def _tetgen(mesh, max_volume, min_ratio=2.0, repaired=False):
     vertices = np.asarray(vertices, dtype=float) / scale
     tets = np.asarray(tets, dtype=np.int64)
     return vertices, orient_for_drake(vertices, tets)
+
+
+@contextlib.contextmanager
+def _in_scratch():
+    """The C stdout silenced and a scratch working directory: both meshers
+    print progress there and write files into the working directory."""
+    with _quiet_stdout(), tempfile.TemporaryDirectory() as scratch, contextlib.chdir(scratch):
+        yield
 
 
 @contextlib.contextmanager
