@@ -11,7 +11,13 @@ from diagrams.session import progress_bar as _progress
 from diagrams.session import write_json as _write_json
 
 # SI inside; the command line speaks the paper's mm and degrees.
-from systems.estimation.constants import DEFORMATIONS, FIDELITIES, MM, STRATEGY_NAMES
+from systems.estimation.constants import (
+    DEFORMATIONS,
+    FIDELITIES,
+    MM,
+    REGISTRATION_METHODS,
+    STRATEGY_NAMES,
+)
 
 
 def _register_result_json(result, mesh_path, probes_path):
@@ -47,13 +53,27 @@ def _register_result_json(result, mesh_path, probes_path):
             for s, r in zip(result.sets, set_rms, strict=True)
         ],
         "rejected": [{"probe_id": i, "reason": why} for i, why in result.rejected],
+        "method": result.method,
+        "uncertainty": None if result.uncertainty is None else result.uncertainty.summary(),
     }
+
+
+def _uncertainty_line(u):
+    std = u.std_translation_m / MM
+    rot = u.std_rotation_deg
+    line = (
+        f"predicted floor {u.floor_rms_m / MM:.3f} mm (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "
+        f"{std[2]:.2f} mm, rotation {rot[0]:.2f} {rot[1]:.2f} {rot[2]:.2f} deg)"
+    )
+    if u.trusted:
+        return line + ", trusted"
+    return line + ", NOT TRUSTED: " + "; ".join(u.reasons)
 
 
 def cmd_register(args):
     from systems.estimation.pose import pose_from_parameters
     from systems.estimation.probe_log import read_probe_log
-    from systems.estimation.registration import cmu_register
+    from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
@@ -64,7 +84,15 @@ def cmd_register(args):
         g = np.asarray(args.initial_guess, dtype=float)
         guess = pose_from_parameters(np.concatenate([g[:3] * MM, np.radians(g[3:])]))
     t0 = time.perf_counter()
-    result = cmu_register(surface, records, initial_guess=guess, deformation=args.deformation)
+    noise = None if args.touch_noise_mm is None else args.touch_noise_mm * MM
+    result = register(
+        surface,
+        records,
+        method=args.method,
+        initial_guess=guess,
+        deformation=args.deformation,
+        noise_m=noise,
+    )
     out = _register_result_json(result, args.mesh, args.probes)
     out["wall_time_s"] = time.perf_counter() - t0
     _write_json(args.out, out)
@@ -75,7 +103,7 @@ def cmd_register(args):
         f"x {p['x_mm']:.2f} y {p['y_mm']:.2f} z {p['z_mm']:.2f} mm, "
         f"theta {p['theta_x_deg']:.2f} {p['theta_y_deg']:.2f} {p['theta_z_deg']:.2f} deg, "
         f"residual RMS {out['residual_rms_mm']:.3f} mm, "
-        f"condition number {result.condition_number:.1f}"
+        f"condition number {result.condition_number:.1f}; " + _uncertainty_line(result.uncertainty)
     )
     print(f"wrote {args.out}")
     return 0
@@ -372,6 +400,7 @@ def cmd_run(args):
             out=args.out,
             meshcat_html=args.meshcat_html,
             deformation=args.deformation,
+            registration=args.registration,
         )
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
@@ -437,7 +466,9 @@ def make_parser():
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    reg = sub.add_parser("register", help="CMU registration of a probe log to a CAD mesh")
+    reg = sub.add_parser(
+        "register", help="registration of a probe log to a CAD mesh, with its uncertainty"
+    )
     reg.add_argument("--mesh", required=True, help="organ surface mesh (OBJ/STL/PLY)")
     reg.add_argument(
         "--mesh-units",
@@ -453,6 +484,19 @@ def make_parser():
         type=float,
         metavar="V",
         help="x y z (mm) theta_x theta_y theta_z (deg); default identity",
+    )
+    reg.add_argument(
+        "--method",
+        choices=REGISTRATION_METHODS,
+        default="robust",
+        help="robust (default): each probe's zero-force touch, gated and registered "
+        "point-to-plane with a robust multi-start; cmu: the paper's Complementary Model Update",
+    )
+    reg.add_argument(
+        "--touch-noise-mm",
+        type=float,
+        help="the touches' noise along the normal, mm, for the pose's uncertainty "
+        "(default: estimated from the residuals)",
     )
     reg.add_argument(
         "--deformation",
@@ -556,6 +600,12 @@ def make_parser():
         "--deformation",
         choices=DEFORMATIONS,
         help="the CMU's depth model (see palpate register; default: the scenario's, affine)",
+    )
+    run.add_argument(
+        "--registration",
+        choices=REGISTRATION_METHODS,
+        help="robust (point-to-plane on the touches, gated, with the pose's uncertainty) "
+        "or the paper's cmu (default: the scenario's, robust)",
     )
     run.add_argument(
         "--meshcat-html",

@@ -69,6 +69,7 @@ def run_session(
     meshcat_html=None,
     progress=True,
     deformation=None,
+    registration=None,
     figures=True,
 ):
     """One palpation session on a named scenario, with all its outputs.
@@ -85,6 +86,7 @@ def run_session(
         progress: Show a progress bar with the live estimates.
         deformation: The CMU's depth model ("affine", or the paper's
             "linear"; None: the scenario's).
+        registration: "robust" or the paper's "cmu" (None: the scenario's).
         figures: Write the maps and the registration view (PNG) and the
             ground truth (CSV); a sweep's runs go without.
 
@@ -104,6 +106,7 @@ def run_session(
         registration_rms,
     )
     from systems.estimation.pose import pose_parameters_mm_deg
+    from systems.estimation.registration import registration_note
 
     scenario = load_scenario(scenario_name)
     strategy = strategy or scenario.estimator.strategy
@@ -136,6 +139,7 @@ def run_session(
         meshcat=meshcat,
         organ_C=mesh,
         deformation=deformation,
+        registration=registration,
         # A recording draws the posed probe: that one is the session's own.
         static_probe=probe if meshcat is None else None,
     )
@@ -155,7 +159,7 @@ def run_session(
         if reg is not None:
             pts = [r.contact_point for r in estimate["records"] if r.n_samples]
             err = registration_rms(reg.transform, X_true, np.array(pts)) / MM
-            text += f" | reg {err:.2f} mm (residual {reg.rms / MM:.2f})"
+            text += f" | reg {err:.2f} mm ({registration_note(reg)})"
         if estimate["planner"].gp.n_samples_:
             m = map_metrics(estimate["planner"].gp.predict(truth.grid), truth.stiffness)
             text += f" | map RMSE {m.rmse:.0f} N/m IoU {m.iou:.2f}"
@@ -213,6 +217,13 @@ def run_session(
         else registration_rms(reg.transform, X_true, points) / MM,
         "registration_residual_mm": None if reg is None else reg.rms / MM,
         "registration_condition_number": None if reg is None else reg.condition_number,
+        "registration_method": estimate["loop"].config.registration,
+        "registration_uncertainty": None
+        if reg is None or reg.uncertainty is None
+        else reg.uncertainty.summary(),
+        "registration_rejected": None
+        if reg is None
+        else [{"probe_id": i, "reason": why} for i, why in reg.rejected],
         "registration_error": estimate["registration_error"],
         "registration_rms_definition": "RMS over all probed points of |X_est p - X_true p|",
         "map": {

@@ -91,13 +91,15 @@ def MakePalpationStation(
     publish_period=0.1,
     deformation=None,
     static_probe=None,
+    registration=None,
 ):
     """Build the station for a scenario.
 
     The estimator's settings are the scenario's ``estimator``, the probing
-    procedure its ``probing``; ``strategy``, ``deformation`` and ``config``
-    override them. Its signals are exported as ``<subsystem>.<signal>``
-    (``prober.probes_done``, ``estimator.X_CR``, ``logger.records``, ...).
+    procedure its ``probing``; ``strategy``, ``deformation``,
+    ``registration`` and ``config`` override them. Its signals are exported
+    as ``<subsystem>.<signal>`` (``prober.probes_done``, ``estimator.X_CR``,
+    ``logger.records``, ...).
 
     Args:
         scenario: A ``Scenario``.
@@ -117,6 +119,7 @@ def MakePalpationStation(
             "linear" (None: the scenario's).
         static_probe: The quasistatic fidelity's ``StaticProbe`` of this
             scenario, if already made (it keeps no state between queries).
+        registration: "robust" or the paper's "cmu" (None: the scenario's).
 
     Returns:
         PalpationStation.
@@ -128,7 +131,13 @@ def MakePalpationStation(
     sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
     scenario = dataclasses.replace(scenario, sensor=sensor)
     overrides = {
-        k: v for k, v in (("strategy", strategy), ("deformation", deformation)) if v is not None
+        k: v
+        for k, v in (
+            ("strategy", strategy),
+            ("deformation", deformation),
+            ("registration", registration),
+        )
+        if v is not None
     }
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),

@@ -12,8 +12,9 @@ probe is and when it ends:
 - when a touch is felt (``touch_threshold``: raised to 4 sigma of a
   3-sample mean under sensor noise, and pressed on to ``touch_fit_extra``
   times that before the onset is fitted; ``systems.estimation.touch``);
-- the normal from the hold (``normal_from_force``) and the depth steps
-  (``step_point``);
+- the touch's position from the approach's readings (``touch_position``),
+  the normal from the hold (``normal_from_force``) and the depth steps
+  (``step_point``, from the touch as read);
 - the faults and their notes (``sensor_fault``: NaN, saturation, the force
   limit; ``timed_out``; the two ``no_contact`` notes);
 - the record a probe ends with (``probe_record``: a failed probe keeps no
@@ -138,6 +139,25 @@ def touch_extra(config):
     """How far past the threshold the re-approach presses before the onset
     fit: 1 without sensor noise (the threshold is the touch)."""
     return config.touch_fit_extra if config.force_noise_N > 0 else 1.0
+
+
+def touch_position(line_point, offsets):
+    """Step 3's touch as the position sensor reads it.
+
+    The re-approach runs along a commanded line; the onset fit says where on
+    that line the touch was. The robot's position there is that point plus
+    its offset from the line, read over the whole approach (the mean of the
+    position readings' offsets from their commanded points), not from the
+    one reading at the touch: at the paper's 0.3 mm of position noise, one
+    reading is 0.3 mm off, the mean of a hundred 0.03 mm.
+
+    Args:
+        line_point: (3,) the commanded line's point at the onset, m.
+        offsets: (k, 3) each approach sample's position reading less its
+            commanded point, m.
+    """
+    offsets = np.reshape(np.asarray(offsets, dtype=float), (-1, 3))
+    return np.asarray(line_point, dtype=float) + offsets.mean(axis=0)
 
 
 def normal_from_force(mean_force):

@@ -50,6 +50,7 @@ from systems.procedure import (
     sensor_fault,
     step_point,
     touch_extra,
+    touch_position,
     touch_threshold,
 )
 
@@ -251,13 +252,23 @@ class QuasistaticProber(LeafSystem):
             if u_out > 10e-3:
                 return record("no_contact", "no zero-force contact along the normal", normal=n)
         u_touch = brentq(lambda u: f_n(u) - c.touch_force_N, 0.0, u_out, xtol=self._XTOL)
+        # The guarded approach's samples: from retreat_m out to the touch.
+        n_approach = max(1, int(round(c.retreat_m / self._touch_step)))
         if c.force_noise_N > 0:
-            u_touch = self._noisy_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
-            if u_touch is None:
+            found = self._noisy_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
+            if found is None:
                 return record("no_contact", NO_TOUCH_NOTE, normal=n)
-        touch_true = p_c + u_touch * n
-        touch = self._sense(rng, touch_true, np.zeros(3))[0]
-        contact = touch - self._r * n
+            u_touch, n_approach = found
+        # The touch as the sensors read it (touch_position): the commanded
+        # line's point at the onset, offset by the mean of the approach's
+        # position readings about that line. The steps start from it, as the
+        # sequencer's do.
+        touch_read = touch_position(
+            p_c + u_touch * n,
+            self._p_bias + c.position_noise_m * rng.standard_normal((n_approach, 3)),
+        )
+        touch_true = touch_read - self._p_bias
+        contact = touch_read - self._r * n
         # Step 4: 10 steps of 0.3 mm along -n, measured.
         positions, forces = [], []
         for k in range(1, c.n_steps + 1):
@@ -280,6 +291,10 @@ class QuasistaticProber(LeafSystem):
         onset of the fit to all of the approach's samples
         (``systems.estimation.touch``). The true force between posed knots
         0.1 mm apart is interpolated linearly.
+
+        Returns:
+            (the onset's distance out along n from the 0.5 N contact, m; the
+            approach's sample count), or None when no touch was felt.
         """
         c = self._c
         knots = {}
@@ -302,6 +317,6 @@ class QuasistaticProber(LeafSystem):
             forces.append(sample)
             window = (window + [sample])[-3:]
             if len(window) == 3 and np.mean(window) > self._touch * touch_extra(c):
-                return u_start - touch_onset(advance, forces, c.touch_onset_power)
+                return u_start - touch_onset(advance, forces, c.touch_onset_power), len(advance)
             u -= self._touch_step
         return None

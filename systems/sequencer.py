@@ -39,6 +39,7 @@ from systems.procedure import (
     step_point,
     timed_out,
     touch_extra,
+    touch_position,
     touch_threshold,
 )
 
@@ -161,6 +162,9 @@ class ProbeSequencer(LeafSystem):
                 # set point, m) and normal force, N.
                 "approach_s": [],
                 "approach_f": [],
+                # ... and the sum of its position readings' offsets from
+                # their set points, m (the touch is read from their mean).
+                "approach_offset": np.zeros(3),
                 "step": 0,
                 "positions": [],
                 "forces": [],
@@ -265,6 +269,7 @@ class ProbeSequencer(LeafSystem):
                 s["f_window"] = []
                 s["armed"] = False
                 s["approach_s"], s["approach_f"] = [], []
+                s["approach_offset"] = np.zeros(3)
         elif phase == "reapproach":
             # Step 3: re-approach along the normal "to the zero-force contact".
             n = s["normal"]
@@ -280,14 +285,19 @@ class ProbeSequencer(LeafSystem):
                 # touch speed until free, then come back.
                 s["start"] = s["start"] + 2 * c.touch_speed_m_per_s * self._h * n
             if s["armed"]:
+                s["approach_offset"] = s["approach_offset"] + (p - s["setpoint"])
                 s["approach_s"].append(-float(np.dot(s["setpoint"], n)))
                 s["approach_f"].append(window[-1])
             if s["armed"] and full and np.mean(window) > self._touch * self._touch_extra:
-                s["touch"] = p.copy()
+                onset = s["approach_s"][-1]
                 if self._touch_extra > 1 and len(s["approach_s"]) >= 4:
                     onset = touch_onset(s["approach_s"], s["approach_f"], c.touch_onset_power)
-                    # Back along n from here by how far past the onset the press went.
-                    s["touch"] = p + (s["approach_s"][-1] - onset) * n
+                # The set point's line at the onset (back along n by how far
+                # past it the press went), offset as the readings say.
+                s["touch"] = touch_position(
+                    s["setpoint"] + (s["approach_s"][-1] - onset) * n,
+                    s["approach_offset"] / len(s["approach_s"]),
+                )
                 self._enter(s, "steps", t)
                 s["step"] = 1
                 s["setpoint"] = step_point(s["touch"], n, 1, c)

@@ -15,3 +15,7 @@ FIDELITIES = ("dynamic", "quasistatic")
 # The CMU's depth models (``systems.estimation.registration.cmu_register``):
 # d = (F - b) / c from the set's whole line fit, or the paper's d = F / c.
 DEFORMATIONS = ("affine", "linear")
+
+# The registration methods (``systems.estimation.registration.register``):
+# the robust point-to-plane method on the probes' touches, and the paper's CMU.
+REGISTRATION_METHODS = ("robust", "cmu")

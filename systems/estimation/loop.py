@@ -14,7 +14,8 @@ loop, once, without Drake: the station's estimator system hosts it (one
 - after every probe the point it was aimed to touch is marked tried (a
   wider neighbourhood after a failed probe), so the strategy does not
   propose it again (``ProbePlanner.mark_tried``);
-- the CMU's schedule: the full multi-start at the ``register_from``-th
+- the registration's schedule (``config.registration``: the robust
+  point-to-plane method or the paper's CMU): the full multi-start at the ``register_from``-th
   usable probe and every ``reregister_every`` after, seeded around the
   running estimate (and the identity, the paper's guess); one refinement
   from the last estimate in between; a failed attempt keeps the last
@@ -36,9 +37,10 @@ from systems.estimation.gp import StiffnessGP
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
+    REGISTRATION_METHODS,
     RegistrationError,
-    cmu_register,
     default_initial_guesses,
+    register,
 )
 from systems.estimation.stiffness import fit_probe_stiffness
 
@@ -65,6 +67,10 @@ class EstimatorConfig:
     # usable probes after it; one refinement from the last estimate between.
     register_from: int = 10
     reregister_every: int = 20
+    # The registration: robust (point-to-plane on the probes' touches, with
+    # quality gates and the pose's uncertainty; systems.estimation.
+    # point_to_plane) or the paper's CMU (cmu).
+    registration: str = "robust"
     # The CMU's depth model: affine, d = (F - b) / c, or the paper's linear,
     # d = F / c (see systems.estimation.registration.cmu_register).
     deformation: str = "affine"
@@ -84,6 +90,11 @@ class EstimatorConfig:
             self.strategy in STRATEGY_NAMES,
             "strategy",
             f"{self.strategy!r} is not one of {', '.join(STRATEGY_NAMES)}",
+        )
+        require(
+            self.registration in REGISTRATION_METHODS,
+            "registration",
+            f"{self.registration!r} is not one of {', '.join(REGISTRATION_METHODS)}",
         )
         require(
             self.deformation in DEFORMATIONS,
@@ -238,8 +249,12 @@ class PalpationLoop:
         else:
             seeds = [previous.transform]
         try:
-            self.registration = cmu_register(
-                self.surface, usable, initial_guesses=seeds, deformation=c.deformation
+            self.registration = register(
+                self.surface,
+                usable,
+                method=c.registration,
+                initial_guesses=seeds,
+                deformation=c.deformation,
             )
             self.registration_error = None
         except RegistrationError as err:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from systems.estimation.constants import DEFORMATIONS
+from systems.estimation.constants import DEFORMATIONS, REGISTRATION_METHODS
 from systems.estimation.errors import RegistrationError
 from systems.estimation.pose import (
     is_rigid,
@@ -159,6 +159,9 @@ class RegistrationResult:
         point_set: (k,) index into ``sets`` of each point.
         iterations: Correspondence-minimization iterations of the best seed.
         converged: Whether the best seed met the tolerance.
+        residuals, point_set: For the "robust" method, the point-to-plane
+            residual of each kept probe's touch and the probe's index into
+            ``sets`` (one set a probe).
         condition_number: Of the registration's 6x6 normal matrix (the
             point-to-plane Gauss-Newton matrix at the solution, rotations
             scaled by the points' RMS radius): how well the surface fixes
@@ -182,6 +185,11 @@ class RegistrationResult:
     seed_rms: np.ndarray
     sets: list = field(repr=False)
     rejected: list = field(default_factory=list)
+    # Which method made it: "robust" (point-to-plane on the touches) or
+    # "cmu" (the paper's).
+    method: str = "cmu"
+    # How well the pose is known (``point_to_plane.PoseUncertainty``).
+    uncertainty: object = None
 
     def set_rms(self):
         """RMS residual of each compatible set, m."""
@@ -517,3 +525,159 @@ def _check_copies(records):
                 "to the bit); remove the copy"
             )
         seen[key] = r.probe_id
+
+
+def register(
+    surface,
+    records,
+    method="robust",
+    initial_guesses=None,
+    initial_guess=None,
+    gates=None,
+    noise_m=None,
+    limits=None,
+    deformation="affine",
+    unobservable_ratio=1e-9,
+):
+    """Register probed points to a CAD surface, with the pose's uncertainty.
+
+    Args:
+        surface: A ``SurfaceModel`` (or a trimesh, wrapped on the fly).
+        records: Iterable of ``ProbeRecord`` in the tool frame R.
+        method: "robust" (default): the probes' zero-force touches, gated
+            and registered point-to-plane with a robust multi-start
+            (``systems.estimation.point_to_plane``); "cmu": the paper's
+            Complementary Model Update (``cmu_register``), kept for Table II.
+        initial_guesses, initial_guess: The multi-start's seeds, or the
+            central one of ``default_initial_guesses`` (identity if None).
+        gates: ``point_to_plane.ProbeGates`` (robust method).
+        noise_m: The touches' noise along the normal, m, for the
+            uncertainty (None: estimated from the residuals).
+        limits: ``point_to_plane.TrustLimits``.
+        deformation: The CMU's depth model (method "cmu").
+
+    Returns:
+        RegistrationResult with ``uncertainty`` set.
+
+    Raises:
+        RegistrationError: too few usable probes, copied records, an invalid
+            seed, an unobservable pose.
+    """
+    from systems.estimation import point_to_plane as p2p
+
+    if method not in REGISTRATION_METHODS:
+        raise ValueError(
+            f"registration method must be one of {', '.join(map(repr, REGISTRATION_METHODS))}, "
+            f"not {method!r}"
+        )
+    if not isinstance(surface, SurfaceModel):
+        surface = SurfaceModel(surface)
+    records = list(records)
+    if method == "cmu":
+        result = cmu_register(
+            surface,
+            records,
+            initial_guesses=initial_guesses,
+            initial_guess=initial_guess,
+            deformation=deformation,
+            unobservable_ratio=unobservable_ratio,
+        )
+        touches = np.array([s.contact_point for s in result.sets])
+        points = np.vstack([s.points for s in result.sets])
+        result.uncertainty = p2p.pose_uncertainty(
+            surface, touches, result.transform, points, noise_m, limits
+        )
+        return result
+    ids = [r.probe_id for r in records]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise RegistrationError(
+            f"probe ids {dup} appear more than once: give each probe its own id"
+        )
+    _check_copies(records)
+    touches, rejected = p2p.gate_probes(records, gates)
+    if len(touches) < 6:
+        reasons = "; ".join(f"probe {i}: {why}" for i, why in rejected[:10])
+        raise RegistrationError(
+            f"{len(touches)} usable probes (the robust registration needs at least 6) out of "
+            f"{len(records)}" + (f". Left out: {reasons}" if reasons else "")
+        )
+    A = np.array([t.point for t in touches])
+    if initial_guesses is None:
+        T0 = np.eye(4) if initial_guess is None else np.asarray(initial_guess, float)
+        initial_guesses = default_initial_guesses(T0, A)
+    for k, T in enumerate(initial_guesses):
+        if not is_rigid(T):
+            raise RegistrationError(
+                f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
+                "rotation, det +1, last row 0 0 0 1)"
+            )
+    fit = p2p.register_touches(surface, touches, initial_guesses)
+    T = fit["transform"]
+    inliers = fit["inliers"]
+    kept = [t for t, ok in zip(touches, inliers, strict=True) if ok]
+    Q_all = transform_points(T, A)
+    C_all, n_all, _, _ = surface.closest(Q_all)
+    r_all = np.einsum("ij,ij->i", Q_all - C_all, n_all)
+    for t, ok, r in zip(touches, inliers, r_all, strict=True):
+        if not ok:
+            rejected.append(
+                (
+                    t.probe_id,
+                    f"outlier: its touch is {r * 1e3:+.2f} mm off the CAD surface at the "
+                    f"solution (robust scale {fit['scale'] * 1e3:.2f} mm)",
+                )
+            )
+    A_in = A[inliers]
+    Q = transform_points(T, A_in)
+    _, normals, _, _ = surface.closest(Q)
+    eigvals, eigvecs = observability(Q, normals)
+    if eigvals[0] < unobservable_ratio * eigvals[-1]:
+        raise RegistrationError(
+            "the probed surface does not fix the pose: "
+            + _describe_unobservable(eigvals, eigvecs, unobservable_ratio)
+            + ". Probe a more curved region (a flat patch leaves in-plane "
+            "translation and rotation about its normal free)."
+        )
+    by_id = {r.probe_id: r for r in records}
+    sets = []
+    for t in kept:
+        rec = by_id[t.probe_id]
+        sets.append(
+            CompatibleSet(
+                probe_ids=[t.probe_id],
+                points=np.asarray(rec.positions, dtype=float),
+                forces=normal_forces(rec.forces, t.normal),
+                stiffness=t.stiffness,
+                contact_point=t.point,
+                normal=t.normal,
+                intercept=t.fit.intercept_N,
+            )
+        )
+    points = np.vstack([s.points for s in sets])
+    uncertainty = p2p.pose_uncertainty(surface, A_in, T, points, noise_m, limits)
+    residuals = fit["residuals"]
+    return RegistrationResult(
+        transform=T,
+        rms=float(np.sqrt(np.mean(residuals**2))),
+        residuals=np.abs(residuals),
+        point_set=np.arange(len(sets)),
+        iterations=fit["iterations"],
+        converged=fit["converged"],
+        condition_number=uncertainty.condition_number,
+        seed_index=fit["seed_index"],
+        seed_rms=fit["seed_cost"],
+        sets=sets,
+        rejected=rejected,
+        method="robust",
+        uncertainty=uncertainty,
+    )
+
+
+def registration_note(result):
+    """A short note of a registration's quality: residual, floor, trust."""
+    u = result.uncertainty
+    if u is None:
+        return f"residual {result.rms * 1e3:.2f} mm"
+    note = f"residual {u.residual_rms_m * 1e3:.2f}, floor {u.floor_rms_m * 1e3:.2f} mm"
+    return note + ("" if u.trusted else ", UNTRUSTED")

@@ -1,0 +1,419 @@
+"""Robust point-to-plane registration of probe touches, and how good it can be.
+
+The paper's CMU (``systems.estimation.registration.cmu_register``) matches
+every sample of every probe, pushed back to the surface by n F / c, to its
+closest CAD point. Two things waste what was measured there: each probe's
+samples are counted from its one touch reading, so its ten samples carry one
+measurement of where the surface is, not ten; and a point-to-point cost
+counts the samples' noise along the surface, which says nothing about the
+pose. This module registers one point per probe instead - the zero-force
+touch, where no deformation model is needed - by the distance along the CAD
+normal (point-to-plane, Chen and Medioni 1992), and says how well the pose
+is known:
+
+- quality gates first (``ProbeGates``): a probe on a flank steeper than the
+  force control can press along, one whose line fit is poor, and one whose
+  stiffness is implausible against its neighbours' are left out, each with
+  its reason;
+- each seed of the multi-start is refined to convergence (Gauss-Newton on
+  the point-to-plane residuals, iteratively reweighted with Cauchy weights
+  of a robust scale - Holland and Welsch 1977; the robust ICP variants of
+  Zhang 1994 and Bergstrom and Edlund 2014), and the seeds are compared by
+  one robust cost;
+- a touch still off the surface by more than ``outlier_sigmas`` robust
+  scales (and ``min_outlier_m``) at the solution is left out, and the pose
+  is polished by plain Gauss-Newton on the rest;
+- the uncertainty (``PoseUncertainty``): the 6x6 covariance
+  sigma^2 (J^T J)^-1 of the linearized point-to-plane problem at the
+  solution (Censi 2007, for the point-to-plane ICP covariance), the RMS
+  displacement it predicts over the probed points (the floor no estimator
+  of these touches can beat on average), the achieved residual, and a flag
+  with its reasons when the pose cannot be vouched for.
+
+Frames: points in the tool frame R, the surface in the CAD frame C; the
+estimate is X_CR.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from systems.estimation.errors import RegistrationError
+from systems.estimation.pose import is_rigid, rotation_exp, transform_points
+
+# Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
+# at Gaussian noise (Holland and Welsch 1977).
+_CAUCHY_K = 2.385
+# The median absolute deviation of a normal sample is 0.6745 sigma.
+_MAD_TO_SIGMA = 1.4826
+
+
+@dataclass
+class ProbeGates:
+    """Which probes the registration trusts (each gate names its reason)."""
+
+    # A probe's normal more than this from the tool frame's +z (the press
+    # direction of the guarded descent): on such a flank the ball slides
+    # and the force control presses along the surface, deg.
+    max_normal_angle_deg: float = 70.0
+    # The line fit of force against depth: at least this R^2.
+    min_r_squared: float = 0.5
+    # Stiffness against the neighbours within neighbour_radius_m (at least
+    # min_neighbours of them): outside [median / ratio, median * ratio] is
+    # implausible (a tumour is a few times stiffer than its tissue; a probe
+    # that slid reads tens of times softer).
+    neighbour_radius_m: float = 5e-3
+    neighbour_ratio: float = 8.0
+    min_neighbours: int = 3
+
+    def validate(self, label="gates"):
+        if not 0 < self.max_normal_angle_deg <= 90:
+            raise ValueError(f"{label}.max_normal_angle_deg: must be in (0, 90] deg")
+        if not 0 <= self.min_r_squared < 1:
+            raise ValueError(f"{label}.min_r_squared: must be in [0, 1)")
+        if not (self.neighbour_radius_m > 0 and self.neighbour_ratio > 1):
+            raise ValueError(f"{label}.neighbour_radius_m / neighbour_ratio: must be > 0 and > 1")
+        if self.min_neighbours < 1:
+            raise ValueError(f"{label}.min_neighbours: must be at least 1")
+        return self
+
+
+@dataclass
+class Touch:
+    """One probe as the registration sees it: its zero-force surface point."""
+
+    probe_id: int
+    point: np.ndarray  # (3,) in R, m
+    normal: np.ndarray  # (3,) outward unit normal in R
+    stiffness: float  # the probe's line-fit slope, N/m
+    fit: object = field(repr=False, default=None)
+
+
+def gate_probes(records, gates=None):
+    """The usable touches of ``records`` and the probes the gates leave out.
+
+    Returns:
+        (touches, rejected): list of ``Touch``; list of (probe_id, reason).
+    """
+    from systems.estimation.probe_log import USABLE_STATUSES
+    from systems.estimation.stiffness import fit_probe_stiffness
+
+    gates = (gates or ProbeGates()).validate()
+    touches, rejected = [], []
+    cos_max = np.cos(np.radians(gates.max_normal_angle_deg))
+    for r in records:
+        if r.status not in USABLE_STATUSES or r.n_samples == 0:
+            rejected.append((r.probe_id, f"status {r.status}"))
+            continue
+        point = np.asarray(r.contact_point, dtype=float)
+        normal = np.asarray(r.normal, dtype=float)
+        if not (np.all(np.isfinite(point)) and np.all(np.isfinite(normal))):
+            rejected.append((r.probe_id, "NaN contact point or normal"))
+            continue
+        norm = np.linalg.norm(normal)
+        if norm < 1e-9:
+            rejected.append((r.probe_id, "zero normal"))
+            continue
+        normal = normal / norm
+        if normal[2] < cos_max:
+            angle = np.degrees(np.arccos(np.clip(normal[2], -1, 1)))
+            rejected.append(
+                (
+                    r.probe_id,
+                    f"steep flank: normal {angle:.0f} deg from the press direction "
+                    f"(gate {gates.max_normal_angle_deg:g} deg)",
+                )
+            )
+            continue
+        fit = fit_probe_stiffness(r.positions, r.forces, point, normal)
+        if not fit.valid:
+            rejected.append((r.probe_id, fit.reason))
+            continue
+        if fit.slope_N_per_m <= 0:
+            rejected.append((r.probe_id, f"non-positive stiffness {fit.slope_N_per_m:.3g} N/m"))
+            continue
+        if fit.r_squared < gates.min_r_squared:
+            rejected.append(
+                (
+                    r.probe_id,
+                    f"poor line fit: R^2 {fit.r_squared:.2f} < {gates.min_r_squared:g}",
+                )
+            )
+            continue
+        touches.append(Touch(r.probe_id, point, normal, float(fit.slope_N_per_m), fit))
+    return _gate_neighbours(touches, rejected, gates)
+
+
+def _gate_neighbours(touches, rejected, gates):
+    if len(touches) <= gates.min_neighbours:
+        return touches, rejected
+    xy = np.array([t.point[:2] for t in touches])
+    log_c = np.log([t.stiffness for t in touches])
+    kept = []
+    for i, t in enumerate(touches):
+        d = np.linalg.norm(xy - xy[i], axis=1)
+        near = (d <= gates.neighbour_radius_m) & (np.arange(len(touches)) != i)
+        if near.sum() >= gates.min_neighbours:
+            median = float(np.exp(np.median(log_c[near])))
+            ratio = t.stiffness / median
+            if not 1 / gates.neighbour_ratio <= ratio <= gates.neighbour_ratio:
+                rejected.append(
+                    (
+                        t.probe_id,
+                        f"implausible stiffness: {t.stiffness:.0f} N/m against the median "
+                        f"{median:.0f} N/m of its {int(near.sum())} neighbours within "
+                        f"{gates.neighbour_radius_m * 1e3:g} mm (gate: a factor "
+                        f"{gates.neighbour_ratio:g})",
+                    )
+                )
+                continue
+        kept.append(t)
+    return kept, rejected
+
+
+@dataclass
+class PoseUncertainty:
+    """How well a registration is known, from the information of its touches.
+
+    Attributes:
+        covariance: 6x6 covariance of the pose error (rotation vector, rad,
+            then translation, m; a perturbation applied in the CAD frame
+            about the touches' centroid), sigma^2 (J^T J)^-1.
+        sigma_m: The touches' noise along the normal the covariance uses:
+            ``noise_m`` if given, else the residuals' robust scale, m.
+        floor_rms_m: The RMS displacement of the probed points the
+            covariance predicts (sqrt of the mean trace over the points):
+            the expected registration RMS of an unbiased estimator, m.
+        residual_rms_m: The achieved RMS point-to-plane residual, m.
+        condition_number: Of J^T J (rotations scaled by the touches' RMS
+            radius).
+        trusted: False when any reason below applies.
+        reasons: Why the pose cannot be vouched for (empty if trusted).
+    """
+
+    covariance: np.ndarray
+    sigma_m: float
+    floor_rms_m: float
+    residual_rms_m: float
+    condition_number: float
+    trusted: bool
+    reasons: list
+
+    @property
+    def std_rotation_deg(self):
+        return np.degrees(np.sqrt(np.diag(self.covariance)[:3]))
+
+    @property
+    def std_translation_m(self):
+        return np.sqrt(np.diag(self.covariance)[3:])
+
+    def summary(self):
+        """A JSON-ready dict (mm and deg)."""
+        return {
+            "floor_rms_mm": self.floor_rms_m * 1e3,
+            "residual_rms_mm": self.residual_rms_m * 1e3,
+            "sigma_mm": self.sigma_m * 1e3,
+            "std_translation_mm": [float(v) * 1e3 for v in self.std_translation_m],
+            "std_rotation_deg": [float(v) for v in self.std_rotation_deg],
+            "condition_number": self.condition_number,
+            "trusted": self.trusted,
+            "untrusted_reasons": list(self.reasons),
+        }
+
+
+@dataclass
+class TrustLimits:
+    """When a registration's uncertainty says it cannot be vouched for."""
+
+    # The predicted floor over the probed points, m.
+    max_floor_rms_m: float = 0.5e-3
+    # The normal matrix's condition number.
+    max_condition_number: float = 1e4
+    # The achieved residual against the expected noise (only when the
+    # noise is given): above this the model and the touches disagree (a
+    # CAD model that differs from the organ, a bad probe).
+    max_residual_ratio: float = 2.5
+
+
+def _jacobian(Q, normals, center):
+    return np.hstack([np.cross(Q - center, normals), normals])
+
+
+def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits=None):
+    """The ``PoseUncertainty`` of X_CR = T from touches at ``touch_points`` (R).
+
+    Args:
+        surface: The CAD ``SurfaceModel``.
+        touch_points: (k, 3) zero-force surface points in R, m.
+        T: 4x4 X_CR at the solution.
+        points: (n, 3) the probed points to predict the RMS over (default
+            the touches), in R, m.
+        noise_m: The touches' noise along the normal, m; None: the robust
+            scale of the residuals (the plug-in estimate).
+        limits: ``TrustLimits``.
+    """
+    limits = limits or TrustLimits()
+    A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
+    Q = transform_points(T, A)
+    C, n, _, _ = surface.closest(Q)
+    r = np.einsum("ij,ij->i", Q - C, n)
+    center = Q.mean(axis=0)
+    J = _jacobian(Q, n, center)
+    k = len(A)
+    residual_rms = float(np.sqrt(np.mean(r**2)))
+    scale = _robust_scale(r) * np.sqrt(k / max(k - 6, 1))
+    sigma = float(noise_m) if noise_m is not None else scale
+    H = J.T @ J
+    L = max(np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1))), 1e-12)
+    S = np.diag([L, L, L, 1.0, 1.0, 1.0])
+    eig = np.linalg.eigvalsh(S @ np.linalg.pinv(H) @ S)
+    condition = float(eig[-1] / eig[0]) if eig[0] > 0 else np.inf
+    covariance = sigma**2 * np.linalg.pinv(H)
+    P = transform_points(T, A if points is None else np.asarray(points, float).reshape(-1, 3))
+    # A point p moves by w x (p - center) + v: its variance is the trace of
+    # A_p Cov A_p^T with A_p = [-[p - center]x, I].
+    d = P - center
+    Cr, Ct, Crt = covariance[:3, :3], covariance[3:, 3:], covariance[:3, 3:]
+    trace_rot = np.einsum("ij,ij->i", d, d) * np.trace(Cr) - np.einsum("ij,jk,ik->i", d, Cr, d)
+    # The cross term, twice trace(-[d]x Crt) = 2 a . d, with a the vector of
+    # Crt's antisymmetric part.
+    a = np.array([Crt[2, 1] - Crt[1, 2], Crt[0, 2] - Crt[2, 0], Crt[1, 0] - Crt[0, 1]])
+    cross = 2 * (d @ a)
+    variance = trace_rot + np.trace(Ct) + cross
+    floor = float(np.sqrt(max(np.mean(variance), 0.0)))
+    reasons = []
+    if floor > limits.max_floor_rms_m:
+        reasons.append(
+            f"predicted floor {floor * 1e3:.2f} mm above {limits.max_floor_rms_m * 1e3:g} mm"
+        )
+    if condition > limits.max_condition_number:
+        reasons.append(
+            f"condition number {condition:.0f} above {limits.max_condition_number:g}: "
+            "a pose direction the surface hardly fixes"
+        )
+    if noise_m is not None and scale > limits.max_residual_ratio * noise_m:
+        reasons.append(
+            f"residual scale {scale * 1e3:.2f} mm is {scale / noise_m:.1f} times the "
+            f"expected {noise_m * 1e3:.2f} mm: the CAD model and the touches disagree"
+        )
+    return PoseUncertainty(
+        covariance=covariance,
+        sigma_m=sigma,
+        floor_rms_m=floor,
+        residual_rms_m=residual_rms,
+        condition_number=condition,
+        trusted=not reasons,
+        reasons=reasons,
+    )
+
+
+def _robust_scale(r, floor=1e-6):
+    return max(_MAD_TO_SIGMA * float(np.median(np.abs(r - np.median(r)))), floor)
+
+
+def _step(T, dx, center):
+    """exp(dx) applied in C about ``center``: Q -> center + R (Q - center) + v."""
+    R = rotation_exp(dx[:3])
+    D = np.eye(4)
+    D[:3, :3] = R
+    D[:3, 3] = center - R @ center + dx[3:]
+    return D @ T
+
+
+def refine_point_to_plane(
+    surface, A, T, scale=None, max_iterations=100, tolerance=1e-8, robust=True
+):
+    """Gauss-Newton on the point-to-plane residuals of touches A (R) from X_CR = T.
+
+    Args:
+        scale: The Cauchy weights' scale, m; None: the residuals' robust
+            scale, re-estimated every iteration.
+        robust: False: plain least squares (the final polish).
+
+    Returns:
+        (T, residuals (k,), iterations, converged).
+    """
+    converged = False
+    iterations = 0
+    while iterations < max_iterations and not converged:
+        iterations += 1
+        Q = transform_points(T, A)
+        C, n, _, _ = surface.closest(Q)
+        r = np.einsum("ij,ij->i", Q - C, n)
+        center = Q.mean(axis=0)
+        J = _jacobian(Q, n, center)
+        w = np.ones_like(r)
+        if robust:
+            s = scale if scale is not None else _robust_scale(r, 1e-5)
+            w = 1.0 / (1.0 + (r / (_CAUCHY_K * s)) ** 2)
+        H = J.T @ (J * w[:, None])
+        dx = -np.linalg.lstsq(H, J.T @ (w * r), rcond=None)[0]
+        T = _step(T, dx, center)
+        L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
+        converged = bool(np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:]) < tolerance)
+    Q = transform_points(T, A)
+    C, n, _, _ = surface.closest(Q)
+    return T, np.einsum("ij,ij->i", Q - C, n), iterations, converged
+
+
+def robust_cost(r, scale):
+    """Cauchy's cost of residuals r at one scale (lower is better)."""
+    return float(np.sum(np.log1p((np.asarray(r) / (_CAUCHY_K * scale)) ** 2)))
+
+
+def register_touches(
+    surface,
+    touches,
+    initial_guesses,
+    outlier_sigmas=4.0,
+    min_outlier_m=0.5e-3,
+    max_iterations=100,
+):
+    """Multi-start robust point-to-plane registration of ``Touch``es.
+
+    Returns:
+        dict with transform, residuals (of the inliers), inliers (bool per
+        touch), iterations, converged, seed_index, seed_cost, scale.
+    """
+    if len(touches) < 6:
+        raise RegistrationError(
+            f"{len(touches)} usable touches: point-to-plane registration needs at least 6 "
+            "(one constraint each on the 6 pose parameters); probe more, or use the "
+            "paper's CMU (method 'cmu'), which counts every sample"
+        )
+    A = np.array([t.point for t in touches])
+    results = []
+    for T0 in initial_guesses:
+        if not is_rigid(T0):
+            raise RegistrationError(
+                "an initial guess is not a rigid 4x4 transform (orthonormal rotation, "
+                "det +1, last row 0 0 0 1)"
+            )
+        T0 = np.asarray(T0, dtype=float)
+        T, r, it, ok = refine_point_to_plane(surface, A, T0, None, max_iterations)
+        results.append((T, r, it, ok))
+    # One scale for every seed's cost: the smallest robust scale among them.
+    scale = min(_robust_scale(r, 1e-5) for _, r, _, _ in results)
+    costs = np.array([robust_cost(r, scale) for _, r, _, _ in results])
+    k = int(np.argmin(costs))
+    T, r, it, ok = results[k]
+    s = _robust_scale(r, 1e-5)
+    inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)
+    if inliers.sum() >= 6:
+        T, r_in, it2, ok = refine_point_to_plane(
+            surface, A[inliers], T, max_iterations=max_iterations, robust=False
+        )
+        it += it2
+    else:
+        inliers = np.ones(len(A), dtype=bool)
+        r_in = r
+    return {
+        "transform": T,
+        "residuals": r_in,
+        "inliers": inliers,
+        "iterations": it,
+        "converged": ok,
+        "seed_index": k,
+        "seed_cost": costs,
+        "scale": s,
+    }

@@ -1,0 +1,133 @@
+"""The robust point-to-plane registration: accuracy, gates, outliers, and its uncertainty."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import paper_targets
+
+from systems.estimation.errors import RegistrationError
+from systems.estimation.metrics import registration_rms
+from systems.estimation.point_to_plane import ProbeGates, TrustLimits, gate_probes
+from systems.estimation.pose import transform_points
+from systems.estimation.registration import register, registration_note
+from systems.estimation.synthetic import PAPER_X_CR, random_pose, roi_over_apex, simulate_probes
+
+
+def touches(phantom, X_CR, n=60, seed=0, noise=0.0, stiffness=500.0):
+    targets = paper_targets(roi_over_apex(X_CR, 0.018), n, seed)
+    rng = np.random.default_rng(seed)
+    records = simulate_probes(phantom, X_CR, targets, stiffness, position_noise=noise, rng=rng)
+    return [r for r in records if r.status == "ok"]
+
+
+def points(records):
+    return np.vstack([r.positions for r in records])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_noise_free_touches_give_the_true_pose_from_the_default_seeds(phantom, seed):
+    X_CR = PAPER_X_CR @ random_pose(np.random.default_rng(seed), np.radians(5), 3e-3)
+    records = touches(phantom, X_CR, seed=seed)
+    result = register(phantom, records)
+    assert result.method == "robust"
+    assert registration_rms(result.transform, X_CR, points(records)) < 1e-5
+    u = result.uncertainty
+    assert u.residual_rms_m < 1e-6 and u.trusted, u.reasons
+    assert not result.rejected
+
+
+def test_a_few_touches_far_off_the_surface_are_left_out_and_do_not_move_the_pose(phantom):
+    records = touches(phantom, PAPER_X_CR)
+    bad = {3, 17, 40}
+    for r in records:
+        if r.probe_id in bad:
+            # 4 mm off along the normal: a probe that slid on a flank.
+            r.contact_point = r.contact_point + 4e-3 * r.normal
+    result = register(phantom, records, initial_guesses=[np.eye(4)])
+    assert registration_rms(result.transform, PAPER_X_CR, points(records)) < 1e-5
+    reasons = dict(result.rejected)
+    assert set(reasons) == bad
+    assert all(reasons[i].startswith("outlier") and "+4.00 mm" in reasons[i] for i in bad)
+
+
+def test_each_gate_names_its_reason(phantom):
+    records = touches(phantom, PAPER_X_CR, n=119)
+    steep, soft, noisy = records[5], records[30], records[31]
+    steep.normal = np.array([np.sin(np.radians(80)), 0.0, np.cos(np.radians(80))])
+    soft.forces = soft.forces / 50.0  # reads 10 N/m among 500 N/m neighbours
+    rng = np.random.default_rng(1)
+    noisy.forces = noisy.forces[rng.permutation(len(noisy.forces))]
+    kept, rejected = gate_probes(records)
+    reasons = dict(rejected)
+    assert reasons[steep.probe_id].startswith("steep flank: normal 80 deg")
+    assert reasons[soft.probe_id].startswith("implausible stiffness: 10 N/m")
+    assert reasons[noisy.probe_id].startswith(("poor line fit", "non-positive stiffness"))
+    assert len(kept) == len(records) - 3
+    # A gate opened wide keeps the flank probe.
+    kept, rejected = gate_probes(records, ProbeGates(max_normal_angle_deg=90))
+    assert steep.probe_id not in dict(rejected)
+
+
+def test_bad_settings_and_too_few_probes_say_what_to_do(phantom):
+    records = touches(phantom, PAPER_X_CR, n=19)
+    with pytest.raises(RegistrationError, match="at least 6"):
+        register(phantom, records[:5])
+    with pytest.raises(ValueError, match="registration method must be one of"):
+        register(phantom, records, method="icp")
+    with pytest.raises(ValueError, match="max_normal_angle_deg"):
+        gate_probes(records, ProbeGates(max_normal_angle_deg=0))
+
+
+def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
+    """The covariance sigma^2 (J^T J)^-1 against 200 noise draws of one session."""
+    sigma = 0.2e-3
+    clean = touches(phantom, PAPER_X_CR, n=80)
+    pts = points(clean)
+    # The covariance's translation is that of the touches' centroid.
+    centroid = np.mean([r.contact_point for r in clean], axis=0)
+    rng = np.random.default_rng(7)
+    errors, floors, plug_in, params = [], [], [], []
+    for _ in range(200):
+        noisy = [
+            dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
+            for r in clean
+        ]
+        result = register(phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma)
+        errors.append(registration_rms(result.transform, PAPER_X_CR, pts))
+        floors.append(result.uncertainty.floor_rms_m)
+        params.append(transform_points(result.transform, centroid[None])[0])
+        plug_in.append(register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty)
+    observed = np.sqrt(np.mean(np.square(errors)))
+    predicted = np.mean(floors)
+    assert predicted == pytest.approx(observed, rel=0.3)
+    # The plug-in estimate (sigma from the residuals) predicts it as well.
+    assert np.mean([u.floor_rms_m for u in plug_in]) == pytest.approx(observed, rel=0.3)
+    # Per axis: the centroid's spread against its predicted standard deviation.
+    std = np.std(params, axis=0)
+    cov = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty
+    np.testing.assert_allclose(std, cov.std_translation_m, rtol=0.3)
+
+
+def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
+    rng = np.random.default_rng(3)
+    records = [
+        dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, 1e-3) * r.normal)
+        for r in touches(phantom, PAPER_X_CR, n=40)
+    ]
+    result = register(phantom, records, noise_m=1e-3)
+    u = result.uncertainty
+    assert not u.trusted
+    assert any(r.startswith("predicted floor") for r in u.reasons)
+    assert "UNTRUSTED" in registration_note(result)
+    # A touch noise claimed far below the residuals: the model and the touches disagree.
+    u = register(phantom, records, noise_m=0.1e-3, limits=TrustLimits(10.0)).uncertainty
+    assert any("disagree" in r for r in u.reasons)
+
+
+def test_the_papers_cmu_stays_available_and_reports_its_uncertainty(phantom):
+    records = touches(phantom, PAPER_X_CR, n=30)
+    result = register(phantom, records, method="cmu", initial_guesses=[np.eye(4)])
+    assert result.method == "cmu"
+    assert registration_rms(result.transform, PAPER_X_CR, points(records)) < 1e-4
+    assert result.uncertainty.trusted
