@@ -29,11 +29,13 @@ def _peak_memory_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
-def scenario_world(scenario_name):
+def scenario_world(scenario_name, seed=0):
     """(scenario, organ mesh, StaticProbe, ground truth) of a scenario, made once a process.
 
     ``scenario_name`` is a package scenario's name, FILE.yaml or
-    FILE.yaml:NAME (``models.scenarios.load_scenario``).
+    FILE.yaml:NAME (``models.scenarios.load_scenario``). A scenario whose
+    true pose is a distribution is drawn for ``seed`` (``realize_pose``):
+    each seed has its own world.
 
     The StaticProbe (posed contact queries, no Meshcat) serves the ground
     truth and the quasistatic fidelity; it keeps no state between queries.
@@ -43,13 +45,15 @@ def scenario_world(scenario_name):
     """
     from diagrams.ground_truth import scenario_ground_truth
     from diagrams.static_probe import StaticProbe
-    from models.scenarios import load_scenario, organ_mesh, split_scenario_spec
+    from models.scenarios import load_scenario, organ_mesh, realize_pose, split_scenario_spec
     from models.world import populate_world
 
     filename, name = split_scenario_spec(scenario_name)
-    key = (os.path.abspath(filename), name)
+    scenario = load_scenario(scenario_name)
+    drawn = not scenario.X_CR.IsDeterministic()
+    key = (os.path.abspath(filename), name, int(seed) if drawn else None)
     if key not in _WORLDS:
-        scenario = load_scenario(scenario_name)
+        scenario = realize_pose(scenario, seed)
         mesh = organ_mesh(scenario)
         probe = StaticProbe(
             lambda plant: populate_world(plant, scenario, mesh), scenario.probe.radius_m
@@ -98,7 +102,7 @@ def run_session(
         ValueError: for a budget below 1.
     """
     from diagrams.station import MakePalpationStation, RunPalpation
-    from models.scenarios import X_CR, load_scenario
+    from models.scenarios import X_CR, load_scenario, realize_pose
     from systems.estimation.metrics import (
         map_curve,
         map_metrics,
@@ -108,7 +112,7 @@ def run_session(
     from systems.estimation.pose import pose_parameters_mm_deg
     from systems.estimation.registration import registration_note
 
-    scenario = load_scenario(scenario_name)
+    scenario = realize_pose(load_scenario(scenario_name), seed)
     strategy = strategy or scenario.estimator.strategy
     deformation = deformation or scenario.estimator.deformation
     n = probes if probes is not None else scenario.n_initial + scenario.n_probes
@@ -128,7 +132,7 @@ def run_session(
         meshcat = Meshcat()
         look_at_organ(meshcat, X_WC(scenario)[:3, 3])
     t0 = time.perf_counter()
-    _, mesh, probe, truth = scenario_world(scenario_name)
+    _, mesh, probe, truth = scenario_world(scenario_name, seed)
     t_truth = time.perf_counter() - t0
     station = MakePalpationStation(
         scenario,

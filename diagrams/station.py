@@ -32,8 +32,9 @@ from diagrams.probing import (
     scenario_probing_config,
 )
 from diagrams.static_probe import StaticProbe
+from models.cad import cad_model
 from models.features import top_surface
-from models.scenarios import X_WC, organ_mesh
+from models.scenarios import X_WC, organ_mesh, realize_pose
 from models.world import populate_world
 from systems.estimation.constants import FIDELITIES
 from systems.estimation.domain import RegionOfInterest
@@ -105,8 +106,9 @@ def MakePalpationStation(
         scenario: A ``Scenario``.
         fidelity: "dynamic" or "quasistatic".
         strategy: The estimator's strategy name (None: the scenario's).
-        seed: Seed of the strategy's random choices; it also shifts the
-            sensor noise's seed (the scenario's own seed plus this), so
+        seed: Seed of the strategy's random choices and of the true pose
+            when the scenario gives it as a distribution; it also shifts
+            the sensor noise's seed (the scenario's own seed plus this), so
             that on a noisy scenario each seed draws its own noise and
             seed 0 draws the scenario's.
         log_path: The probe log, written as probes finish.
@@ -128,6 +130,8 @@ def MakePalpationStation(
         ValueError: for an unknown fidelity.
     """
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    # A true pose given as a distribution: this seed's draw.
+    scenario = realize_pose(scenario, seed)
     sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
     scenario = dataclasses.replace(scenario, sensor=sensor)
     overrides = {
@@ -141,7 +145,8 @@ def MakePalpationStation(
     }
     estimator = PalpationEstimator(
         RegionOfInterest(scenario.roi_xy_m),
-        surface=SurfaceModel(mesh),
+        # The estimator knows the organ only by its CAD model (models.cad).
+        surface=SurfaceModel(cad_model(mesh, scenario.cad, seed)),
         config=dataclasses.replace(scenario.estimator, **overrides),
         seed=seed,
         n_initial=scenario.n_initial,

@@ -169,5 +169,45 @@ def liver_lobe():
     )
 
 
-# The organs the scenarios can name (organ.generator).
-GENERATED = {"silicone_phantom": silicone_phantom, "liver_lobe": liver_lobe}
+def ellipsoid_top(radius_x, radius_y, height=0.02):
+    """A plain ellipsoid whose top has the curvature radii ``radius_x``, ``radius_y`` (m).
+
+    The top of an ellipsoid of semi-axes (a, b, c) has curvature radii a^2 / c
+    and b^2 / c; ``height`` is c. No lobes: how well such a top fixes a pose
+    is what its curvature gives (the flatter, the worse).
+    """
+    a, b = np.sqrt(radius_x * height), np.sqrt(radius_y * height)
+    fine_half_width = min(0.03, 0.8 * max(a, b))
+    return graded_organ((a, b, height), fine=1.5e-3, coarse=6e-3, fine_half_width=fine_half_width)
+
+
+def bean():
+    """A bean-like organ, in m: 100 x 50 x 40 mm, bent, with a concave side and a dimple.
+
+    An ellipsoid bent in its x-y plane (its -y side concave, like a kidney's
+    hilum), with a 3 mm dimple on its top: a ROI across its width holds
+    flanks up to about 70 degrees and a saddle, the surfaces where probes
+    slide and registrations lose their way.
+    """
+
+    def lift(x, y):
+        return -_bump(x, y, (0.004, -0.004), 0.003, 0.008)
+
+    mesh = graded_organ((0.05, 0.025, 0.02), lift=lift, fine=1.5e-3, coarse=6e-3)
+    V = mesh.vertices.copy()
+    V[:, 1] += 0.012 * (V[:, 0] / 0.05) ** 2  # the bend: its ends curl towards +y
+    mesh = trimesh.Trimesh(V, mesh.faces, process=True)
+    mesh.apply_translation([0.0, 0.0, -mesh.vertices[:, 2].max()])
+    return mesh
+
+
+# The organs the scenarios can name (organ.generator): the scenarios' two,
+# and the registration benchmark's (analysis/scenarios/generalization.yaml).
+GENERATED = {
+    "silicone_phantom": silicone_phantom,
+    "liver_lobe": liver_lobe,
+    "ellipsoid_r15": lambda: ellipsoid_top(0.015, 0.025),
+    "ellipsoid_r30": lambda: ellipsoid_top(0.030, 0.045),
+    "ellipsoid_r60": lambda: ellipsoid_top(0.060, 0.090),
+    "bean": bean,
+}

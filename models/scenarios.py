@@ -11,16 +11,19 @@ organ's CAD frame. ``X_CR`` is the true registration (the pose of R in C,
 what the CMU estimates); the organ is placed in the world at X_WC = X_CR^-1.
 """
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from pydrake.common import RandomGenerator
 from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 
 from models import organs
+from models.cad import CadConfig
 from models.errors import ScenarioError
 from models.textfile import read_text_file
 from systems.estimation.loop import EstimatorConfig
@@ -121,7 +124,8 @@ class Scenario:
     )
     probe: ProbeConfig = field(default_factory=ProbeConfig)
     organ: OrganConfig = field(default_factory=OrganConfig)
-    # The true registration: the robot frame R in the organ's CAD frame C.
+    # The true registration: the robot frame R in the organ's CAD frame C;
+    # one pose, or a distribution each seed draws from (``realize_pose``).
     X_CR: Transform = field(default_factory=Transform)
     # The region of interest: a polygon in the robot frame's x-y plane, m.
     roi_xy_m: list[list[float]] = field(default_factory=list)
@@ -136,6 +140,9 @@ class Scenario:
     probing: ProbingConfig = field(default_factory=ProbingConfig)
     # The estimator: strategy, GP, the CMU's schedule and depth model.
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    # How the CAD model the estimator is handed differs from the organ
+    # (``models.cad``; default: it is the organ).
+    cad: CadConfig = field(default_factory=CadConfig)
 
 
 def _read_yaml(filename):
@@ -386,7 +393,12 @@ def validate(scenario, label="scenario", base_dir="."):
         "n_initial",
         "need at least 3 initial probes and a non-negative budget",
     )
-    for config, name in ((scenario.probing, "probing"), (scenario.estimator, "estimator")):
+    configs = (
+        (scenario.probing, "probing"),
+        (scenario.estimator, "estimator"),
+        (scenario.cad, "cad"),
+    )
+    for config, name in configs:
         try:
             config.validate(name)
         except ValueError as err:
@@ -395,8 +407,42 @@ def validate(scenario, label="scenario", base_dir="."):
 
 
 def X_CR(scenario):
-    """The true registration as a 4x4 matrix."""
+    """The true registration as a 4x4 matrix.
+
+    Raises:
+        ScenarioError: if the scenario's X_CR is a distribution and has not
+            been drawn (``realize_pose``).
+    """
+    if not scenario.X_CR.IsDeterministic():
+        raise ScenarioError(
+            "the scenario's X_CR is a distribution, not one pose: draw it for a seed "
+            "with models.scenarios.realize_pose(scenario, seed)"
+        )
     return scenario.X_CR.GetDeterministicValue().GetAsMatrix4()
+
+
+def realize_pose(scenario, seed):
+    """The scenario with its true pose drawn for ``seed`` (itself if the pose is fixed).
+
+    A scenario may give X_CR as a distribution with Drake's stochastic
+    schema, e.g. the paper's pose give or take 5 mm and 10 degrees::
+
+        X_CR:
+          translation: !UniformVector { min: [0.0, 0.005, -0.02], max: [0.01, 0.015, -0.01] }
+          rotation: !Rpy { deg: !UniformVector { min: [1.5, -21.5, -4.3],
+                                                 max: [21.5, -1.5, 15.7] } }
+
+    Each seed draws its own pose (``pydrake.common.RandomGenerator(seed)``),
+    the same on every machine. The drawn scenario's ``pose_seed`` is the
+    seed (the ROI check then lets part of the ROI miss the organ: a drawn
+    pose may move it off, and those probes find no tissue).
+    """
+    if scenario.X_CR.IsDeterministic():
+        return scenario
+    X = scenario.X_CR.Sample(RandomGenerator(int(seed)))
+    drawn = dataclasses.replace(scenario, X_CR=Transform(X))
+    drawn.pose_seed = int(seed)
+    return drawn
 
 
 def X_WC(scenario):

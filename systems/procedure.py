@@ -41,8 +41,13 @@ class ProbingConfig:
     # Step 3: how far the probe retreats along n past where it first felt
     # the tissue (so the re-approach starts in free space), m.
     retreat_m: float = 0.5e-3
-    # ... and the speed of the guarded re-approach along -n, m/s.
-    touch_speed_m_per_s: float = 4e-3
+    # ... and the speed of the guarded re-approach along -n, m/s (more
+    # samples of the rise for the onset fit: at the paper's noise, on
+    # Example 2, 2 mm/s against 4 took the touches' spread against the true
+    # surface from 0.21 to 0.17 mm in the dynamic fidelity (24 touches; 4
+    # mm/s also lost one probe to no_contact) and from 0.20 to 0.18 mm in
+    # the quasistatic one (80 touches); 1 mm/s gave 0.17 there).
+    touch_speed_m_per_s: float = 2e-3
     # ... and the normal force that marks the touch (raised above the
     # sensor's noise, see touch_threshold), N.
     touch_force_N: float = 0.0005
@@ -52,7 +57,14 @@ class ProbingConfig:
     # re-approach, f = f0 + a max(0, s - s0)^p (systems.estimation.touch),
     # with p the contact law's exponent near the touch (2: Drake's
     # hydroelastic ball; 1.5: Hertz). The threshold alone reads the touch
-    # about 0.9 mm in at 0.1 N of noise; the fit, within 0.05 mm.
+    # about 0.9 mm in at 0.1 N of noise. The fit's error is its noise and
+    # its law's: pressing further gives it more of the rise but, over an
+    # inclusion that stiffens the rise, reads the touch deeper; stopping
+    # sooner leaves it too little rise to tell. 1.5 against 2: in the
+    # quasistatic fidelity (Example 2, seeds 0-1, 80 touches against the
+    # true surface) the gap between touches on stiff and on soft spots fell
+    # from 0.22 to 0.11 mm, but in the dynamic one (24 touches) the spread
+    # rose from 0.17 to 0.29 mm with four touches 0.6 to 1.1 mm in: 2 stays.
     touch_fit_extra: float = 2.0
     touch_onset_power: float = 2.0
     # Step 4: the depth steps along -n from the touch, m, and their number.

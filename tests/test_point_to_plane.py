@@ -103,6 +103,9 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     assert predicted == pytest.approx(observed, rel=0.3)
     # The plug-in estimate (sigma from the residuals) predicts it as well.
     assert np.mean([u.floor_rms_m for u in plug_in]) == pytest.approx(observed, rel=0.3)
+    # White touch noise: the neighbours' residuals do not correlate.
+    assert abs(np.mean([u.residual_correlation for u in plug_in])) < 0.15
+    assert np.mean([any("correlate" in r for r in u.reasons) for u in plug_in]) < 0.05
     # Per axis: the centroid's spread against its predicted standard deviation.
     std = np.std(params, axis=0)
     cov = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty

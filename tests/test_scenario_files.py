@@ -119,3 +119,54 @@ def test_a_folder_or_a_binary_file_is_refused_with_what_to_give(tmp_path):
         load_scenario(str(binary))
     with pytest.raises(SweepError, match="not a text file: give a sweep file"):
         load_sweep(str(binary))
+
+
+DRAWN = ONE.replace(
+    """X_CR:
+  translation: [0.005, 0.010, -0.015]
+  rotation: !Rpy { deg: [11.46, -11.46, 5.73] }""",
+    """X_CR:
+  translation: !UniformVector { min: [0.0, 0.005, -0.02], max: [0.01, 0.015, -0.01] }
+  rotation: !Rpy
+    deg: !UniformVector { min: [1.46, -21.46, -4.27], max: [21.46, -1.46, 15.73] }""",
+)
+
+
+def test_a_true_pose_given_as_a_distribution_is_drawn_per_seed(tmp_path):
+    import numpy as np
+
+    from models.scenarios import X_CR, realize_pose
+    from systems.estimation.pose import pose_parameters_mm_deg
+
+    (tmp_path / "meshes").mkdir()
+    phantom_organ().apply_scale(1e3).export(tmp_path / "meshes" / "phantom_mm.obj")
+    (tmp_path / "drawn.yaml").write_text(DRAWN)
+    scenario = load_scenario(str(tmp_path / "drawn.yaml"))
+    with pytest.raises(ScenarioError, match="realize_pose"):
+        X_CR(scenario)
+    poses = [X_CR(realize_pose(scenario, seed)) for seed in range(6)]
+    np.testing.assert_array_equal(poses[2], X_CR(realize_pose(scenario, 2)))
+    params = np.array([pose_parameters_mm_deg(T) for T in poses])
+    assert len({tuple(p.round(6)) for p in params}) == 6
+    lo = np.array([0.0, 5.0, -20.0, 1.46, -21.46, -4.27])
+    hi = np.array([10.0, 15.0, -10.0, 21.46, -1.46, 15.73])
+    assert np.all((params >= lo - 1e-9) & (params <= hi + 1e-9))
+    # A fixed pose is its own draw.
+    fixed = realize_pose(scenario, 0)
+    assert realize_pose(fixed, 5) is fixed
+
+
+def test_a_session_on_a_drawn_pose_scores_against_its_own_draw(tmp_path, capsys):
+    (tmp_path / "meshes").mkdir()
+    phantom_organ().apply_scale(1e3).export(tmp_path / "meshes" / "phantom_mm.obj")
+    (tmp_path / "drawn.yaml").write_text(DRAWN)
+    truths = []
+    for seed in (0, 1):
+        out = tmp_path / f"run{seed}"
+        spec = str(tmp_path / "drawn.yaml")
+        args = ["run", spec, "--fidelity", "quasistatic", "--probes", "14"]
+        assert main([*args, "--seed", str(seed), "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        truths.append(summary["true_parameters"])
+        assert summary["registration_rms_mm"] < 2.0, summary["registration_rms_mm"]
+    assert truths[0] != truths[1]

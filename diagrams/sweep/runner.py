@@ -64,6 +64,8 @@ def _run_scenario(task, out, checkpoints, iou_target):
         "probes_ok": summary["statuses"].get("ok", 0),
         "registration_rms_mm": summary["registration_rms_mm"],
         "registration_residual_mm": summary["registration_residual_mm"],
+        "registration_floor_mm": (summary["registration_uncertainty"] or {}).get("floor_rms_mm"),
+        "registration_trusted": (summary["registration_uncertainty"] or {}).get("trusted"),
         "map_rmse_N_per_m": m["rmse_N_per_m"],
         "map_iou": m["iou"],
         "map_f1": m["f1"],
@@ -129,6 +131,8 @@ def _run_dataset(task, out, checkpoints, iou_target):
         "probes_ok": len(result.steps),
         "registration_rms_mm": None,  # recorded data: no true pose to score against
         "registration_residual_mm": None,
+        "registration_floor_mm": None,
+        "registration_trusted": None,
         "map_rmse_N_per_m": final["rmse"],
         "map_iou": final["iou"],
         "map_f1": final["f1"],

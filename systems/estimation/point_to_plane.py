@@ -187,6 +187,9 @@ class PoseUncertainty:
         residual_rms_m: The achieved RMS point-to-plane residual, m.
         condition_number: Of J^T J (rotations scaled by the touches' RMS
             radius).
+        residual_correlation: Of each touch's residual with the mean of its
+            neighbours' (``neighbour_correlation``): about 0 for white
+            noise, near 1 for a smooth model error.
         trusted: False when any reason below applies.
         reasons: Why the pose cannot be vouched for (empty if trusted).
     """
@@ -196,6 +199,7 @@ class PoseUncertainty:
     floor_rms_m: float
     residual_rms_m: float
     condition_number: float
+    residual_correlation: float
     trusted: bool
     reasons: list
 
@@ -216,6 +220,7 @@ class PoseUncertainty:
             "std_translation_mm": [float(v) * 1e3 for v in self.std_translation_m],
             "std_rotation_deg": [float(v) for v in self.std_rotation_deg],
             "condition_number": self.condition_number,
+            "residual_correlation": self.residual_correlation,
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -226,13 +231,23 @@ class TrustLimits:
     """When a registration's uncertainty says it cannot be vouched for."""
 
     # The predicted floor over the probed points, m.
-    max_floor_rms_m: float = 0.5e-3
+    max_floor_rms_m: float = 1e-3
     # The normal matrix's condition number.
     max_condition_number: float = 1e4
     # The achieved residual against the expected noise (only when the
     # noise is given): above this the model and the touches disagree (a
     # CAD model that differs from the organ, a bad probe).
     max_residual_ratio: float = 2.5
+    # The correlation of each touch's residual with its neighbours' (the
+    # nearest ``neighbours`` within ``neighbour_radius_m``): touch noise is
+    # white, a CAD model that differs smoothly from the organ (or a bias
+    # the touches share over a region) is not. Flagged above this, once the
+    # residuals are above min_residual_m (the simulated tissue's own mesh
+    # leaves a few hundredths of a mm).
+    max_residual_correlation: float = 0.5
+    neighbours: int = 3
+    neighbour_radius_m: float = 8e-3
+    min_residual_m: float = 0.05e-3
 
 
 def _jacobian(Q, normals, center):
@@ -281,7 +296,14 @@ def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits
     cross = 2 * (d @ a)
     variance = trace_rot + np.trace(Ct) + cross
     floor = float(np.sqrt(max(np.mean(variance), 0.0)))
+    correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
+    if correlation > limits.max_residual_correlation and scale > limits.min_residual_m:
+        reasons.append(
+            f"neighbouring touches' residuals correlate ({correlation:.2f} > "
+            f"{limits.max_residual_correlation:g}): the CAD model and the organ differ "
+            "smoothly, or the touches share a bias"
+        )
     if floor > limits.max_floor_rms_m:
         reasons.append(
             f"predicted floor {floor * 1e3:.2f} mm above {limits.max_floor_rms_m * 1e3:g} mm"
@@ -302,9 +324,34 @@ def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits
         floor_rms_m=floor,
         residual_rms_m=residual_rms,
         condition_number=condition,
+        residual_correlation=correlation,
         trusted=not reasons,
         reasons=reasons,
     )
+
+
+def neighbour_correlation(points, residuals, k=3, radius=8e-3):
+    """Correlation of each point's residual with the mean of its neighbours' residuals.
+
+    The neighbours of a point are its ``k`` nearest others within ``radius``
+    (points with none are left out). NaN with fewer than 10 points that
+    have neighbours.
+    """
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    r = np.asarray(residuals, dtype=float).reshape(-1)
+    if len(P) < 11:
+        return float("nan")
+    d = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    order = np.argsort(d, axis=1)[:, :k]
+    near = np.take_along_axis(d, order, axis=1) <= radius
+    has = near.any(axis=1)
+    if has.sum() < 10:
+        return float("nan")
+    mean_near = np.array([r[order[i][near[i]]].mean() for i in np.flatnonzero(has)], dtype=float)
+    a, b = r[has] - r[has].mean(), mean_near - mean_near.mean()
+    den = np.sqrt(np.sum(a**2) * np.sum(b**2))
+    return float(np.sum(a * b) / den) if den > 0 else 0.0
 
 
 def _robust_scale(r, floor=1e-6):

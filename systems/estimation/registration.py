@@ -169,7 +169,8 @@ class RegistrationResult:
             direction.
         seed_index: Which initial guess gave the best result.
         seed_rms: (s,) final RMS from each initial guess (on the seed
-            subsample when there was one), m.
+            subsample when there was one), m; for the "robust" method, each
+            seed's robust (Cauchy) cost at one common scale.
         sets: The compatible sets used.
         rejected: (probe_id, reason) of every probe left out.
     """

@@ -1,0 +1,170 @@
+"""How well the registration holds on organs and poses nobody tuned it on.
+
+The organs of ``analysis/scenarios/generalization.yaml`` (ellipsoid tops of
+15 to 60 mm curvature radius, a bean with a concave side and steep flanks,
+the two phantoms, the shared liver), each with its true pose drawn per seed
+(about 10 mm and 15 degrees around its nominal pose), probed in full
+quasistatic sessions (EI, the scenario's budget: 19 + 100 probes, the
+liver lobe 19 + 60) without noise and with the paper's (0.3 mm, 0.1 N).
+Every session's log is then registered again, from the paper's guess (the
+identity and the default seeds around it), to the exact CAD model and to
+CAD models deviating from the organ by a smooth 0.3 mm and 1 mm
+(``models.cad``, one draw a seed). Per organ and condition it prints the
+median, 90th percentile and maximum registration RMS against the true
+pose, the median ratio to the predicted floor, and how many registrations
+flagged themselves untrusted; the in-session registration (exact CAD) is
+the "session" row. It writes the runs (CSV) and the table (markdown) to
+``--out``. Nothing in it was tuned on these organs or poses.
+
+    python -m analysis.registration_generalization [--seeds 20] [--workers 2] \
+        [--scenarios NAME ...] [--out analysis/registration]
+"""
+
+import argparse
+import csv
+import dataclasses
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+SCENARIOS_FILE = os.path.join(os.path.dirname(__file__), "scenarios", "generalization.yaml")
+NOISES = {"none": (0.0, 0.0), "paper": (0.3e-3, 0.1)}
+DEVIATIONS_MM = (0.0, 0.3, 1.0)
+
+
+def one_session(task):
+    """One session and its re-registrations: a list of result rows."""
+    name, noise, seed = task
+    from diagrams.station import MakePalpationStation, RunPalpation
+    from models.cad import CadConfig, cad_model
+    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
+    from systems.estimation.errors import RegistrationError
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.registration import register
+    from systems.estimation.surface import SurfaceModel
+
+    scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
+    position, force = NOISES[noise]
+    sensor = dataclasses.replace(scenario.sensor, position_noise_m=position, force_noise_N=force)
+    scenario = dataclasses.replace(scenario, sensor=sensor)
+    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
+    X_true = X_CR(scenario)
+    n = scenario.n_initial + scenario.n_probes
+    t0 = time.perf_counter()
+    station = MakePalpationStation(scenario, fidelity="quasistatic", seed=seed, organ_C=mesh)
+    records, estimate, _ = RunPalpation(station, n)
+    wall = time.perf_counter() - t0
+    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
+    base = {"organ": name, "noise": noise, "seed": seed, "probes": n}
+    base["usable"] = sum(r.status in ("ok", "force_limit") for r in records)
+    rows = []
+
+    def row(kind, deviation, result, error=None):
+        out = dict(base, registration=kind, cad_deviation_mm=deviation)
+        if result is None:
+            out.update(rms_mm=None, floor_mm=None, trusted=None, rejected=None, error=error)
+        else:
+            u = result.uncertainty
+            out.update(
+                rms_mm=registration_rms(result.transform, X_true, points) * 1e3,
+                floor_mm=u.floor_rms_m * 1e3,
+                residual_mm=u.residual_rms_m * 1e3,
+                condition=u.condition_number,
+                trusted=u.trusted,
+                rejected=len(result.rejected),
+                error=None,
+            )
+        return out
+
+    reg = estimate["registration"]
+    rows.append(row("session", 0.0, reg, estimate["registration_error"]))
+    rows[-1]["wall_s"] = wall
+    for deviation in DEVIATIONS_MM:
+        cad = cad_model(mesh, CadConfig(deviation_m=deviation * 1e-3), seed)
+        surface = SurfaceModel(cad)
+        for method in ("robust", "cmu") if deviation == 0 else ("robust",):
+            try:
+                result = register(surface, records, method=method)
+                rows.append(row(method, deviation, result))
+            except RegistrationError as err:
+                rows.append(row(method, deviation, None, str(err)))
+    return rows
+
+
+def summarize(rows):
+    """The table: one line per organ, noise, registration and CAD deviation."""
+    keys = list(
+        dict.fromkeys(
+            (r["organ"], r["noise"], r["registration"], r["cad_deviation_mm"]) for r in rows
+        )
+    )
+    lines = [
+        "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
+        "| max | median RMS/floor | 90th pct RMS/floor | untrusted | failed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key in keys:
+        rs = [
+            r
+            for r in rows
+            if (r["organ"], r["noise"], r["registration"], r["cad_deviation_mm"]) == key
+        ]
+        ok = [r for r in rs if r["rms_mm"] is not None]
+        if not ok:
+            lines.append(
+                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | {len(rs)} |"
+            )
+            continue
+        rms = np.array([r["rms_mm"] for r in ok])
+        ratio = rms / np.array([r["floor_mm"] for r in ok])
+        lines.append(
+            f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {len(rs)} | {np.median(rms):.2f} "
+            f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
+            f"| {np.percentile(ratio, 90):.2f} | {sum(not r['trusted'] for r in ok)} "
+            f"| {len(rs) - len(ok)} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--scenarios", nargs="+")
+    parser.add_argument("--noises", nargs="+", default=list(NOISES), choices=list(NOISES))
+    parser.add_argument("--out", default="analysis/registration")
+    args = parser.parse_args(argv)
+    from models.scenarios import scenario_names
+
+    names = args.scenarios or scenario_names(SCENARIOS_FILE)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    tasks = [(name, noise, seed) for name in names for noise in args.noises for seed in seeds]
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for result in pool.map(one_session, tasks):
+            rows.extend(result)
+    os.makedirs(args.out, exist_ok=True)
+    stem = os.path.join(args.out, "generalization")
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    with open(stem + ".csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    text = (
+        f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
+        f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
+        f"{time.perf_counter() - t0:.0f} s on {args.workers} workers.\n\n{summarize(rows)}\n"
+    )
+    with open(stem + ".md", "w") as f:
+        f.write(text)
+    print(text)
+    print(f"wrote {stem}.csv and {stem}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

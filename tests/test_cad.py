@@ -1,0 +1,82 @@
+"""A CAD model that differs from the organ: its deviation, and what the registration says of it."""
+
+import numpy as np
+import pytest
+from conftest import paper_targets
+
+from models.cad import CadConfig, cad_model
+from models.organs import phantom_organ
+from systems.estimation.metrics import registration_rms
+from systems.estimation.registration import register
+from systems.estimation.surface import SurfaceModel
+from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex, simulate_probes
+
+
+@pytest.fixture(scope="module")
+def organ():
+    return phantom_organ()
+
+
+def test_an_exact_cad_is_the_organ_itself(organ):
+    assert cad_model(organ, CadConfig()) is organ
+
+
+@pytest.mark.parametrize("amplitude", [0.3e-3, 1e-3])
+def test_the_deviation_is_smooth_along_the_normals_and_as_large_as_asked(organ, amplitude):
+    cad = cad_model(organ, CadConfig(deviation_m=amplitude), seed=4)
+    d = np.einsum("ij,ij->i", cad.vertices - organ.vertices, organ.vertex_normals)
+    assert np.max(np.abs(d)) == pytest.approx(amplitude, rel=1e-9)
+    # Along the normals only.
+    np.testing.assert_allclose(
+        cad.vertices - organ.vertices, d[:, None] * organ.vertex_normals, atol=1e-12
+    )
+    # Smooth: along each edge the deviation changes by at most its gradient
+    # bound, 2 pi / 20 mm times the amplitude times the edge length (x 6
+    # waves, normalized by the field's peak >= 1).
+    e = organ.edges_unique
+    length = np.linalg.norm(organ.vertices[e[:, 0]] - organ.vertices[e[:, 1]], axis=1)
+    slope = np.abs(d[e[:, 0]] - d[e[:, 1]]) / length
+    assert slope.max() < 6 * 2 * np.pi / 0.02 * amplitude
+    # Seeded: the same draw again, another for another seed.
+    np.testing.assert_array_equal(
+        cad.vertices, cad_model(organ, CadConfig(deviation_m=amplitude), 4).vertices
+    )
+    assert not np.allclose(
+        cad.vertices, cad_model(organ, CadConfig(deviation_m=amplitude), 5).vertices
+    )
+
+
+def test_a_scale_error_scales_the_model(organ):
+    cad = cad_model(organ, CadConfig(scale_error=0.02))
+    np.testing.assert_allclose(cad.extents, 1.02 * organ.extents, rtol=1e-9)
+
+
+def test_bad_cad_settings_are_named():
+    with pytest.raises(ValueError, match="cad.deviation_m"):
+        CadConfig(deviation_m=-1e-3).validate()
+    with pytest.raises(ValueError, match="cad.wavelength_range_m"):
+        CadConfig(wavelength_range_m=[0.04, 0.02]).validate()
+
+
+def test_a_mismatched_cad_costs_accuracy_and_the_uncertainty_says_so(organ):
+    """Noise-free touches on the organ, registered to the exact and to a 1 mm deviated CAD."""
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
+    records = [
+        r
+        for r in simulate_probes(SurfaceModel(organ), PAPER_X_CR, targets, 500.0)
+        if r.status == "ok"
+    ]
+    points = np.vstack([r.positions for r in records])
+    noise = 0.05e-3  # what the touches' noise is claimed to be
+    exact = register(SurfaceModel(organ), records, noise_m=noise)
+    assert registration_rms(exact.transform, PAPER_X_CR, points) < 1e-5
+    assert exact.uncertainty.trusted
+    cad = SurfaceModel(cad_model(organ, CadConfig(deviation_m=1e-3), seed=1))
+    off = register(cad, records, noise_m=noise)
+    assert registration_rms(off.transform, PAPER_X_CR, points) > 0.1e-3
+    assert not off.uncertainty.trusted
+    assert any("disagree" in r for r in off.uncertainty.reasons)
+    # Without a claimed noise, the residuals' spatial correlation tells it.
+    plain = register(cad, records).uncertainty
+    assert plain.residual_correlation > 0.5
+    assert any("correlate" in r for r in plain.reasons)
