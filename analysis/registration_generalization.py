@@ -35,7 +35,26 @@ DEVIATIONS_MM = (0.0, 0.3, 1.0)
 
 
 def one_session(task):
-    """One session and its re-registrations: a list of result rows."""
+    """One session and its re-registrations: a list of result rows (one
+    row with the error if the session failed)."""
+    try:
+        return _one_session(task)
+    except Exception as err:  # a benchmark reports a failed run and goes on
+        name, noise, seed = task
+        return [
+            {
+                "organ": name,
+                "noise": noise,
+                "seed": seed,
+                "registration": "session",
+                "cad_deviation_mm": 0.0,
+                "rms_mm": None,
+                "error": f"{type(err).__name__}: {err}",
+            }
+        ]
+
+
+def _one_session(task):
     name, noise, seed = task
     from diagrams.station import MakePalpationStation, RunPalpation
     from models.cad import CadConfig, cad_model

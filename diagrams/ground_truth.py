@@ -71,7 +71,7 @@ def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTH
     roi = RegionOfInterest(scenario.roi_xy_m)
     grid = roi.grid(spacing=spacing or scenario.ground_truth_spacing_m)
     mesh_W = mesh_C.copy().apply_transform(X_WC(scenario))
-    if getattr(scenario, "pose_seed", None) is None:
+    if scenario.pose_seed is None:
         points, normals = top_surface(mesh_W, grid, "roi_xy_m")
     else:
         # A drawn pose may move part of the organ from under the ROI: the

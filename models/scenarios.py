@@ -13,6 +13,7 @@ what the CMU estimates); the organ is placed in the world at X_WC = X_CR^-1.
 
 import dataclasses
 import os
+import typing
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,6 +144,9 @@ class Scenario:
     # How the CAD model the estimator is handed differs from the organ
     # (``models.cad``; default: it is the organ).
     cad: CadConfig = field(default_factory=CadConfig)
+    # Set by ``realize_pose``: the seed X_CR was drawn for, when it was
+    # given as a distribution (not for scenario files).
+    pose_seed: typing.Optional[int] = None  # noqa: UP045 (Drake's YAML reads Optional)
 
 
 def _read_yaml(filename):
@@ -440,9 +444,7 @@ def realize_pose(scenario, seed):
     if scenario.X_CR.IsDeterministic():
         return scenario
     X = scenario.X_CR.Sample(RandomGenerator(int(seed)))
-    drawn = dataclasses.replace(scenario, X_CR=Transform(X))
-    drawn.pose_seed = int(seed)
-    return drawn
+    return dataclasses.replace(scenario, X_CR=Transform(X), pose_seed=int(seed))
 
 
 def X_WC(scenario):

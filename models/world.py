@@ -243,7 +243,7 @@ def check_scenario_geometry(scenario, mesh_C):
                 "points are outside the organ; make it smaller or bury it less deep"
             )
         meshes.append(fmesh)
-    if getattr(scenario, "pose_seed", None) is not None:
+    if scenario.pose_seed is not None:
         # A pose drawn from a distribution may leave part of the ROI off the
         # organ: those probes find no tissue, as they would on a real robot.
         return meshes

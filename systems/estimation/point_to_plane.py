@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from systems.estimation.errors import RegistrationError
-from systems.estimation.pose import is_rigid, rotation_exp, transform_points
+from systems.estimation.pose import rotation_exp, transform_points
 
 # Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
 # at Gaussian noise (Holland and Welsch 1977).
@@ -431,11 +431,6 @@ def register_touches(
     A = np.array([t.point for t in touches])
     results = []
     for T0 in initial_guesses:
-        if not is_rigid(T0):
-            raise RegistrationError(
-                "an initial guess is not a rigid 4x4 transform (orthonormal rotation, "
-                "det +1, last row 0 0 0 1)"
-            )
         T0 = np.asarray(T0, dtype=float)
         T, r, it, ok = refine_point_to_plane(surface, A, T0, None, max_iterations)
         results.append((T, r, it, ok))

@@ -401,13 +401,7 @@ def cmu_register(
     if not isinstance(surface, SurfaceModel):
         surface = SurfaceModel(surface)
     records = list(records)
-    ids = [r.probe_id for r in records]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise RegistrationError(
-            f"probe ids {dup} appear more than once: give each probe its own id"
-        )
-    _check_copies(records)
+    _check_records(records)
     sets, rejected = collect_compatible_sets(records, radius, max_angle)
     if len(sets) < 3:
         reasons = "; ".join(f"probe {i}: {why}" for i, why in rejected[:10])
@@ -426,15 +420,7 @@ def cmu_register(
     )
     c = np.concatenate([np.full(len(s.forces), s.stiffness) for s in sets])
     point_set = np.concatenate([np.full(len(s.forces), i) for i, s in enumerate(sets)])
-    if initial_guesses is None:
-        T0 = np.eye(4) if initial_guess is None else np.asarray(initial_guess, float)
-        initial_guesses = default_initial_guesses(T0, P)
-    for k, T in enumerate(initial_guesses):
-        if not is_rigid(T):
-            raise RegistrationError(
-                f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
-                "rotation, det +1, last row 0 0 0 1)"
-            )
+    initial_guesses = _seeds(initial_guesses, initial_guess, P)
     sub = np.arange(len(P))
     if len(initial_guesses) > 1 and len(P) > seed_points:
         sub = np.unique(np.linspace(0, len(P) - 1, seed_points).round().astype(int))
@@ -460,13 +446,7 @@ def cmu_register(
     T, rms, residuals, normals, it, converged, k = best
     eigvals, eigvecs = observability(transform_points(T, P), normals)
     condition = eigvals[-1] / eigvals[0] if eigvals[0] > 0 else np.inf
-    if eigvals[0] < unobservable_ratio * eigvals[-1]:
-        raise RegistrationError(
-            "the probed surface does not fix the pose: "
-            + _describe_unobservable(eigvals, eigvecs, unobservable_ratio)
-            + ". Probe a more curved region (a flat patch leaves in-plane "
-            "translation and rotation about its normal free)."
-        )
+    _check_observable(eigvals, eigvecs, unobservable_ratio)
     return RegistrationResult(
         transform=T,
         rms=rms,
@@ -480,6 +460,40 @@ def cmu_register(
         sets=sets,
         rejected=rejected,
     )
+
+
+def _seeds(initial_guesses, initial_guess, points):
+    """The multi-start's seeds: those given, else the defaults around the guess (identity)."""
+    if initial_guesses is None:
+        T0 = np.eye(4) if initial_guess is None else np.asarray(initial_guess, float)
+        initial_guesses = default_initial_guesses(T0, points)
+    for k, T in enumerate(initial_guesses):
+        if not is_rigid(T):
+            raise RegistrationError(
+                f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
+                "rotation, det +1, last row 0 0 0 1)"
+            )
+    return initial_guesses
+
+
+def _check_records(records):
+    ids = [r.probe_id for r in records]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise RegistrationError(
+            f"probe ids {dup} appear more than once: give each probe its own id"
+        )
+    _check_copies(records)
+
+
+def _check_observable(eigvals, eigvecs, ratio):
+    if eigvals[0] < ratio * eigvals[-1]:
+        raise RegistrationError(
+            "the probed surface does not fix the pose: "
+            + _describe_unobservable(eigvals, eigvecs, ratio)
+            + ". Probe a more curved region (a flat patch leaves in-plane "
+            "translation and rotation about its normal free)."
+        )
 
 
 def _describe_unobservable(eigvals, eigvecs, ratio):
@@ -589,13 +603,7 @@ def register(
             surface, touches, result.transform, points, noise_m, limits
         )
         return result
-    ids = [r.probe_id for r in records]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise RegistrationError(
-            f"probe ids {dup} appear more than once: give each probe its own id"
-        )
-    _check_copies(records)
+    _check_records(records)
     touches, rejected = p2p.gate_probes(records, gates)
     if len(touches) < 6:
         reasons = "; ".join(f"probe {i}: {why}" for i, why in rejected[:10])
@@ -604,15 +612,7 @@ def register(
             f"{len(records)}" + (f". Left out: {reasons}" if reasons else "")
         )
     A = np.array([t.point for t in touches])
-    if initial_guesses is None:
-        T0 = np.eye(4) if initial_guess is None else np.asarray(initial_guess, float)
-        initial_guesses = default_initial_guesses(T0, A)
-    for k, T in enumerate(initial_guesses):
-        if not is_rigid(T):
-            raise RegistrationError(
-                f"initial guess {k} is not a rigid 4x4 transform (orthonormal "
-                "rotation, det +1, last row 0 0 0 1)"
-            )
+    initial_guesses = _seeds(initial_guesses, initial_guess, A)
     fit = p2p.register_touches(surface, touches, initial_guesses)
     T = fit["transform"]
     inliers = fit["inliers"]
@@ -633,13 +633,7 @@ def register(
     Q = transform_points(T, A_in)
     _, normals, _, _ = surface.closest(Q)
     eigvals, eigvecs = observability(Q, normals)
-    if eigvals[0] < unobservable_ratio * eigvals[-1]:
-        raise RegistrationError(
-            "the probed surface does not fix the pose: "
-            + _describe_unobservable(eigvals, eigvecs, unobservable_ratio)
-            + ". Probe a more curved region (a flat patch leaves in-plane "
-            "translation and rotation about its normal free)."
-        )
+    _check_observable(eigvals, eigvecs, unobservable_ratio)
     by_id = {r.probe_id: r for r in records}
     sets = []
     for t in kept:
