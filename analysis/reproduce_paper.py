@@ -67,24 +67,39 @@ STRATEGIES_COMMAND = (
 )
 
 
-def linear_model_registration(name, log_path):
-    """The CMU with the paper's depth model d = F / c on the same probes: (params, RMS mm)."""
+# The same probes registered again, from the identity: the table's label, the
+# method and the CMU's depth model.
+SAME_PROBES = (
+    ("CMU (affine d), same probes", "cmu", "affine"),
+    ("CMU, same probes, paper's d = F/c", "cmu", "linear"),
+)
+
+
+def same_probes_registration(name, log_path, method="cmu", deformation="linear"):
+    """A session's probes registered again from the identity: (params, RMS mm)."""
     from models.scenarios import X_CR, LoadScenario, organ_mesh
     from systems.estimation.metrics import registration_rms
     from systems.estimation.pose import pose_parameters_mm_deg
-    from systems.estimation.registration import cmu_register
+    from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
     scenario = LoadScenario(name)
     records = read_probe_log(log_path)
-    result = cmu_register(SurfaceModel(organ_mesh(scenario)), records, deformation="linear")
+    surface = SurfaceModel(organ_mesh(scenario))
+    result = register(surface, records, method=method, deformation=deformation)
     points = np.vstack([r.positions for r in records if r.n_samples])
     rms = registration_rms(result.transform, X_CR(scenario), points) / MM
     return dict(zip(NAMES, map(float, pose_parameters_mm_deg(result.transform)), strict=True)), rms
 
 
-def table_ii(summaries, linear=None):
-    """The paper's Table II and this toolkit's rows, as markdown."""
+def table_ii(summaries, same_probes=None):
+    """The paper's Table II and this toolkit's rows, as markdown.
+
+    Args:
+        summaries: {example: the session's summary.json}.
+        same_probes: {row label: {example: (params, RMS mm)}}, the same
+            probes registered again (``same_probes_registration``).
+    """
     head = (
         "| | Example | x (mm) | y (mm) | z (mm) | theta_x (deg) | theta_y (deg) "
         "| theta_z (deg) | RMS (mm) |\n|---|---|---|---|---|---|---|---|---|"
@@ -107,20 +122,22 @@ def table_ii(summaries, linear=None):
         for e in present:
             s = summaries[e]
             est = s["estimated_parameters"]
+            method = s.get("registration_method", "cmu")
+            label = "CMU, this toolkit" if method == "cmu" else f"{method}, this toolkit"
             if est is None:
-                lines.append(f"| CMU, this toolkit | {e} | no registration | -- |")
+                lines.append(f"| {label} | {e} | no registration | -- |")
                 continue
             lines.append(
-                f"| CMU, this toolkit | {e} | {fmt([est[k] for k in NAMES])} "
+                f"| {label} | {e} | {fmt([est[k] for k in NAMES])} "
                 f"| {s['registration_rms_mm']:.2f} |"
             )
-        for e in present:
-            if linear and e in linear:
-                params, rms = linear[e]
-                lines.append(
-                    f"| CMU, same probes, paper's d = F/c | {e} "
-                    f"| {fmt([params[k] for k in NAMES])} | {rms:.2f} |"
-                )
+        for row_label, rows in (same_probes or {}).items():
+            for e in present:
+                if e in rows:
+                    params, rms = rows[e]
+                    lines.append(
+                        f"| {row_label} | {e} | {fmt([params[k] for k in NAMES])} | {rms:.2f} |"
+                    )
     return "\n".join(lines)
 
 
@@ -578,11 +595,14 @@ def main(argv=None):
             f"session {t['build'] + t['ground_truth'] + t['simulate']:.0f} s",
             flush=True,
         )
-    linear = {}
+    same_probes = {label: {} for label, _, _ in SAME_PROBES}
     for name in args.scenarios:
         log = os.path.join(args.work, name, "probes.csv")
-        linear[EXAMPLES[name]] = linear_model_registration(name, log)
-    table = table_ii(summaries, linear)
+        for label, method, deformation in SAME_PROBES:
+            same_probes[label][EXAMPLES[name]] = same_probes_registration(
+                name, log, method, deformation
+            )
+    table = table_ii(summaries, same_probes)
     print()
     print(table)
     figure_1(os.path.join(args.out, "fig1_expected_improvement.png"))

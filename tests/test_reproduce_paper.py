@@ -17,8 +17,11 @@ def summary(x, rms):
 
 
 def test_table_ii_quotes_the_paper_and_adds_each_example():
-    linear = {3: (summary(5.5, 0)["estimated_parameters"], 1.02)}
-    table = table_ii({1: summary(5.03, 0.14), 3: summary(4.81, 0.27)}, linear)
+    linear = {
+        "CMU, same probes, paper's d = F/c": {3: (summary(5.5, 0)["estimated_parameters"], 1.02)}
+    }
+    robust = dict(summary(4.81, 0.27), registration_method="robust")
+    table = table_ii({1: summary(5.03, 0.14), 3: robust}, linear)
     lines = table.splitlines()
     assert lines[2].startswith("| Actual | 1-3 | 5.00 | 10.00 | -15.00 | 11.46")
     # The paper's CMU rows, as printed in its Table II.
@@ -27,6 +30,7 @@ def test_table_ii_quotes_the_paper_and_adds_each_example():
     assert any(
         r.startswith("| CMU, this toolkit | 1 | 5.03 |") and r.endswith("| 0.14 |") for r in lines
     )
+    assert any(r.startswith("| robust, this toolkit | 3 | 4.81 |") for r in lines)
     assert any("paper's d = F/c | 3 | 5.50" in r and r.endswith("| 1.02 |") for r in lines)
     assert not any("| 4 |" in r for r in lines)  # Example 4 absent: no rows for it
 
