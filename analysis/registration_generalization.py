@@ -164,8 +164,15 @@ def main(argv=None):
     t0 = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(args.workers) as pool:
-        for result in pool.map(one_session, tasks):
+        for k, result in enumerate(pool.map(one_session, tasks), 1):
             rows.extend(result)
+            r = result[0]
+            rms = "failed" if r["rms_mm"] is None else f"{r['rms_mm']:.2f} mm"
+            print(
+                f"[{k}/{len(tasks)} {time.perf_counter() - t0:.0f} s] {r['organ']} "
+                f"{r['noise']} seed {r['seed']}: session {rms}",
+                flush=True,
+            )
     os.makedirs(args.out, exist_ok=True)
     stem = os.path.join(args.out, "generalization")
     fields = list(dict.fromkeys(k for r in rows for k in r))

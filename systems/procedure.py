@@ -149,8 +149,12 @@ def touch_threshold(config):
 
 def touch_extra(config):
     """How far past the threshold the re-approach presses before the onset
-    fit: 1 without sensor noise (the threshold is the touch)."""
-    return config.touch_fit_extra if config.force_noise_N > 0 else 1.0
+    fit. Without noise too: the threshold (0.5 mN) is crossed about 0.05 mm
+    in, which the onset fit takes back (noise-free Example 2, 80 touches:
+    the touches' mean offset from the true surface went from -0.12 to
+    -0.03 mm, the registration of two 40-probe sessions from 0.24 and 0.28
+    to 0.16 and 0.09 mm)."""
+    return config.touch_fit_extra
 
 
 def touch_position(line_point, offsets):

@@ -109,6 +109,10 @@ class QuasistaticProber(LeafSystem):
     _DESCENT_STEP = 1e-3
     # The contact and touch points are found to this, m.
     _XTOL = 1e-7
+    # The re-approach's force between posed queries this far apart is
+    # interpolated linearly, m: a convex rise read through 0.1 mm knots
+    # starts up to 0.05 mm early, through 10 um knots 5 um.
+    _KNOT = 1e-5
 
     def __init__(
         self,
@@ -252,13 +256,10 @@ class QuasistaticProber(LeafSystem):
             if u_out > 10e-3:
                 return record("no_contact", "no zero-force contact along the normal", normal=n)
         u_touch = brentq(lambda u: f_n(u) - c.touch_force_N, 0.0, u_out, xtol=self._XTOL)
-        # The guarded approach's samples: from retreat_m out to the touch.
-        n_approach = max(1, int(round(c.retreat_m / self._touch_step)))
-        if c.force_noise_N > 0:
-            found = self._noisy_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
-            if found is None:
-                return record("no_contact", NO_TOUCH_NOTE, normal=n)
-            u_touch, n_approach = found
+        found = self._guarded_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
+        if found is None:
+            return record("no_contact", NO_TOUCH_NOTE, normal=n)
+        u_touch, n_approach = found
         # The touch as the sensors read it (touch_position): the commanded
         # line's point at the onset, offset by the mean of the approach's
         # position readings about that line. The steps start from it, as the
@@ -281,8 +282,8 @@ class QuasistaticProber(LeafSystem):
             forces.append(f_m)
         return record("ok", "", n, contact, positions, forces)
 
-    def _noisy_touch(self, rng, f_n, bias, u_touch, u_out):
-        """The guarded re-approach with a noisy sensor, sample by sample.
+    def _guarded_touch(self, rng, f_n, bias, u_touch, u_out):
+        """The guarded re-approach, sample by sample (noisy or not).
 
         The probe advances ``touch_speed * sample_period`` per sample from
         ``retreat_m`` outside the surface; as in the sequencer, it presses
@@ -290,7 +291,7 @@ class QuasistaticProber(LeafSystem):
         ``touch_fit_extra`` times the touch threshold, and the touch is the
         onset of the fit to all of the approach's samples
         (``systems.estimation.touch``). The true force between posed knots
-        0.1 mm apart is interpolated linearly.
+        ``_KNOT`` apart is interpolated linearly.
 
         Returns:
             (the onset's distance out along n from the 0.5 N contact, m; the
@@ -300,12 +301,12 @@ class QuasistaticProber(LeafSystem):
         knots = {}
 
         def true_force(u):
-            k = np.floor(u / 1e-4)
-            a, b = k * 1e-4, (k + 1) * 1e-4
+            k = np.floor(u / self._KNOT)
+            a, b = k * self._KNOT, (k + 1) * self._KNOT
             for key in (a, b):
                 if key not in knots:
                     knots[key] = f_n(key) if key < u_out else 0.0
-            w = (u - a) / 1e-4
+            w = (u - a) / self._KNOT
             return (1 - w) * knots[a] + w * knots[b]
 
         u_start = u_touch + max(c.retreat_m, 3 * self._touch_step)

@@ -162,21 +162,16 @@ def test_one_probe_on_each_organ(name, target):
     assert dynamic.slope_N_per_m == pytest.approx(static.stiffness(p_true, n_true), rel=0.10)
 
 
-ARTERY_DIP = (
-    "known defect of the default mesher, on the shipped mesh of the artery (and some of "
-    "fTetWild's other, not deterministic, meshes of it): over the stiffest spot the dynamic "
-    "probe's force dips at the last step (measured 6.34 then 5.70 N at 2.7 and 3.0 mm) where "
-    "static posing at the same poses rises (6.60, 7.26 N); with TetGen's mesh it rises"
-)
-
-
+# Before the touch was fitted without noise too (issue 15), the steps over the
+# artery's stiffest spot started 0.05 mm deeper, and on the shipped fTetWild
+# mesh the dynamic force dipped at the last step (6.34 then 5.70 N at 2.7 and
+# 3.0 mm, where static posing rose: 6.60, 7.26 N). At the fitted touch it
+# rises; the mesh defect behind it is likely still there at other depths.
 @pytest.mark.parametrize(
     "name, mesher",
     [
         ("multimodal", "ftetwild"),
-        pytest.param(
-            "silicone_artery", "ftetwild", marks=pytest.mark.xfail(strict=True, reason=ARTERY_DIP)
-        ),
+        ("silicone_artery", "ftetwild"),
         ("liver_inclusion", "ftetwild"),
         ("silicone_artery", "tetgen"),
     ],

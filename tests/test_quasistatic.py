@@ -53,10 +53,11 @@ def test_the_four_steps_on_a_tilted_plane_give_the_surface_and_its_stiffness():
     assert rec.status == "ok", rec.note
     # Step 2: the normal from the force is the plane's normal.
     assert np.degrees(np.arccos(np.clip(rec.normal @ tissue.n, -1, 1))) < 1e-4
-    # Step 3: the zero-force contact is on the surface (the 0.5 mN touch is
-    # sqrt(0.5e-3 / k) = 71 um deep).
+    # Step 3: the zero-force contact is on the surface: the 0.5 mN threshold
+    # is crossed sqrt(0.5e-3 / k) = 71 um deep, and the onset fit to the
+    # re-approach takes that back (to the 10 um knots' interpolation).
     depth = -(rec.contact_point - tissue.p0) @ tissue.n
-    assert depth == pytest.approx(np.sqrt(0.5e-3 / tissue.k), abs=1e-6)
+    assert abs(depth) < 2e-6, depth
     # Step 4: 10 samples 0.3 mm apart along -n.
     steps = np.diff(rec.positions @ rec.normal)
     np.testing.assert_allclose(steps, -0.3e-3, atol=1e-9)
@@ -65,8 +66,9 @@ def test_the_four_steps_on_a_tilted_plane_give_the_surface_and_its_stiffness():
     expected = fit_stiffness(d - depth, tissue.k * d**2).slope_N_per_m
     fit = fit_probe_stiffness(rec.positions, rec.forces, rec.contact_point, rec.normal)
     assert fit.slope_N_per_m == pytest.approx(expected, rel=1e-6)
-    # The 0.5 N contact along z was found on posed queries, not by stepping.
-    assert tissue.queries < 80
+    # The 0.5 N contact along z was found on posed queries, not by stepping
+    # (the re-approach's 10 um knots take about 70 of them).
+    assert tissue.queries < 200
 
 
 def test_off_the_organ_is_no_contact_a_nan_is_a_sensor_fault_a_hard_spot_a_force_limit():
