@@ -12,13 +12,14 @@ tissue, at zero velocity, one probe per update event:
 2. "the surface normal from the direction of the force": the mean of the
    hold's sensor samples at that contact, n = f / |f|;
 3. "retreat and re-approach along the normal to the zero-force contact":
-   the point on the line through the contact along n where the normal
-   force falls to the touch threshold (with a noisy sensor, the guarded
-   re-approach is replayed sample by sample, as the sequencer runs it: on
-   until the 3-sample mean stands out of the noise, and the touch is the
-   onset of a fit to the whole approach, ``systems.estimation.touch``);
-4. 10 steps of 0.3 mm along -n, each posed exactly (no servo deflection),
-   recording the measured position and force.
+   the guarded re-approach replayed sample by sample along the line
+   through the contact along n, as the sequencer runs it (noisy or not):
+   on until the 3-sample mean passes the touch threshold times
+   ``touch_fit_extra``, and the touch is the onset of a fit to the whole
+   approach (``systems.estimation.touch``), placed where the approach's
+   position readings say (``systems.procedure.touch_position``);
+4. 10 steps of 0.3 mm along -n from that touch, each posed exactly (no
+   servo deflection), recording the measured position and force.
 
 The sensor is the scenario's: the same noise (seeded, in the context),
 bias, range, and the same rules (``systems.procedure``: the touch
