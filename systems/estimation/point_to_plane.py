@@ -40,6 +40,9 @@ import numpy as np
 
 from systems.estimation.errors import RegistrationError
 from systems.estimation.pose import rotation_exp, transform_points
+from systems.estimation.probe_log import USABLE_STATUSES
+from systems.estimation.registration import _first_nonfinite, observability
+from systems.estimation.stiffness import fit_probe_stiffness
 
 # Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
 # at Gaussian noise (Holland and Welsch 1977).
@@ -95,9 +98,6 @@ def gate_probes(records, gates=None):
     Returns:
         (touches, rejected): list of ``Touch``; list of (probe_id, reason).
     """
-    from systems.estimation.probe_log import USABLE_STATUSES
-    from systems.estimation.stiffness import fit_probe_stiffness
-
     gates = (gates or ProbeGates()).validate()
     touches, rejected = [], []
     cos_max = np.cos(np.radians(gates.max_normal_angle_deg))
@@ -105,16 +105,13 @@ def gate_probes(records, gates=None):
         if r.status not in USABLE_STATUSES or r.n_samples == 0:
             rejected.append((r.probe_id, f"status {r.status}"))
             continue
+        bad = _first_nonfinite(r)
+        if bad:
+            rejected.append((r.probe_id, bad))
+            continue
         point = np.asarray(r.contact_point, dtype=float)
         normal = np.asarray(r.normal, dtype=float)
-        if not (np.all(np.isfinite(point)) and np.all(np.isfinite(normal))):
-            rejected.append((r.probe_id, "NaN contact point or normal"))
-            continue
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            rejected.append((r.probe_id, "zero normal"))
-            continue
-        normal = normal / norm
+        normal = normal / np.linalg.norm(normal)
         if normal[2] < cos_max:
             angle = np.degrees(np.arccos(np.clip(normal[2], -1, 1)))
             rejected.append(
@@ -254,6 +251,14 @@ def _jacobian(Q, normals, center):
     return np.hstack([np.cross(Q - center, normals), normals])
 
 
+def point_to_plane_residuals(surface, A, T):
+    """Touches A (R) posed by X_CR = T: (Q in C, the CAD normals at their
+    closest points, the signed distances along them), m."""
+    Q = transform_points(T, A)
+    C, n, _, _ = surface.closest(Q)
+    return Q, n, np.einsum("ij,ij->i", Q - C, n)
+
+
 def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits=None):
     """The ``PoseUncertainty`` of X_CR = T from touches at ``touch_points`` (R).
 
@@ -269,21 +274,16 @@ def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits
     """
     limits = limits or TrustLimits()
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
-    Q = transform_points(T, A)
-    C, n, _, _ = surface.closest(Q)
-    r = np.einsum("ij,ij->i", Q - C, n)
+    Q, n, r = point_to_plane_residuals(surface, A, T)
     center = Q.mean(axis=0)
     J = _jacobian(Q, n, center)
     k = len(A)
     residual_rms = float(np.sqrt(np.mean(r**2)))
     scale = _robust_scale(r) * np.sqrt(k / max(k - 6, 1))
     sigma = float(noise_m) if noise_m is not None else scale
-    H = J.T @ J
-    L = max(np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1))), 1e-12)
-    S = np.diag([L, L, L, 1.0, 1.0, 1.0])
-    eig = np.linalg.eigvalsh(S @ np.linalg.pinv(H) @ S)
+    eig = observability(Q, n)[0]
     condition = float(eig[-1] / eig[0]) if eig[0] > 0 else np.inf
-    covariance = sigma**2 * np.linalg.pinv(H)
+    covariance = sigma**2 * np.linalg.pinv(J.T @ J)
     P = transform_points(T, A if points is None else np.asarray(points, float).reshape(-1, 3))
     # A point p moves by w x (p - center) + v: its variance is the trace of
     # A_p Cov A_p^T with A_p = [-[p - center]x, I].
@@ -384,9 +384,7 @@ def refine_point_to_plane(
     iterations = 0
     while iterations < max_iterations and not converged:
         iterations += 1
-        Q = transform_points(T, A)
-        C, n, _, _ = surface.closest(Q)
-        r = np.einsum("ij,ij->i", Q - C, n)
+        Q, n, r = point_to_plane_residuals(surface, A, T)
         center = Q.mean(axis=0)
         J = _jacobian(Q, n, center)
         w = np.ones_like(r)
@@ -398,9 +396,7 @@ def refine_point_to_plane(
         T = _step(T, dx, center)
         L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
         converged = bool(np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:]) < tolerance)
-    Q = transform_points(T, A)
-    C, n, _, _ = surface.closest(Q)
-    return T, np.einsum("ij,ij->i", Q - C, n), iterations, converged
+    return T, point_to_plane_residuals(surface, A, T)[2], iterations, converged
 
 
 def robust_cost(r, scale):
@@ -419,8 +415,9 @@ def register_touches(
     """Multi-start robust point-to-plane registration of ``Touch``es.
 
     Returns:
-        dict with transform, residuals (of the inliers), inliers (bool per
-        touch), iterations, converged, seed_index, seed_cost, scale.
+        dict with transform, residuals (of every touch at the final pose),
+        inliers (bool per touch), iterations, converged, seed_index,
+        seed_cost, scale.
     """
     if len(touches) < 6:
         raise RegistrationError(
@@ -442,16 +439,16 @@ def register_touches(
     s = _robust_scale(r, 1e-5)
     inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)
     if inliers.sum() >= 6:
-        T, r_in, it2, ok = refine_point_to_plane(
+        T, _, it2, ok = refine_point_to_plane(
             surface, A[inliers], T, max_iterations=max_iterations, robust=False
         )
         it += it2
+        r = point_to_plane_residuals(surface, A, T)[2]
     else:
         inliers = np.ones(len(A), dtype=bool)
-        r_in = r
     return {
         "transform": T,
-        "residuals": r_in,
+        "residuals": r,
         "inliers": inliers,
         "iterations": it,
         "converged": ok,

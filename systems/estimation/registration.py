@@ -617,10 +617,7 @@ def register(
     T = fit["transform"]
     inliers = fit["inliers"]
     kept = [t for t, ok in zip(touches, inliers, strict=True) if ok]
-    Q_all = transform_points(T, A)
-    C_all, n_all, _, _ = surface.closest(Q_all)
-    r_all = np.einsum("ij,ij->i", Q_all - C_all, n_all)
-    for t, ok, r in zip(touches, inliers, r_all, strict=True):
+    for t, ok, r in zip(touches, inliers, fit["residuals"], strict=True):
         if not ok:
             rejected.append(
                 (
@@ -630,8 +627,7 @@ def register(
                 )
             )
     A_in = A[inliers]
-    Q = transform_points(T, A_in)
-    _, normals, _, _ = surface.closest(Q)
+    Q, normals, _ = p2p.point_to_plane_residuals(surface, A_in, T)
     eigvals, eigvecs = observability(Q, normals)
     _check_observable(eigvals, eigvecs, unobservable_ratio)
     by_id = {r.probe_id: r for r in records}
@@ -651,7 +647,7 @@ def register(
         )
     points = np.vstack([s.points for s in sets])
     uncertainty = p2p.pose_uncertainty(surface, A_in, T, points, noise_m, limits)
-    residuals = fit["residuals"]
+    residuals = fit["residuals"][inliers]
     return RegistrationResult(
         transform=T,
         rms=float(np.sqrt(np.mean(residuals**2))),
