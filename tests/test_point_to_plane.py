@@ -134,3 +134,73 @@ def test_the_papers_cmu_stays_available_and_reports_its_uncertainty(phantom):
     assert result.method == "cmu"
     assert registration_rms(result.transform, PAPER_X_CR, points(records)) < 1e-4
     assert result.uncertainty.trusted
+
+
+def _stiff_blob(X_CR, center_R, radius=6e-3, soft=500.0, stiff=3000.0):
+    """A stiffness field in C: ``stiff`` within ``radius`` of center_R (in R), else ``soft``."""
+    center_C = transform_points(X_CR, np.asarray(center_R, float)[None])[0]
+
+    def field(P):
+        d = np.linalg.norm(np.asarray(P)[:, :2] - center_C[:2], axis=1)
+        return np.where(d < radius, stiff, soft)
+
+    return field
+
+
+def test_a_touch_bias_that_follows_the_stiffness_is_estimated_with_the_pose(phantom):
+    """Touches over a stiff inclusion reading 0.4 mm deeper than the rest (the
+    onset fit's law error, ``touch_bias_regressor``): the joint estimate
+    recovers the pose and the bias; taking the touches as they read does not."""
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
+    field = _stiff_blob(PAPER_X_CR, [0.006, 0.004, 0.0])
+    records = [r for r in simulate_probes(phantom, PAPER_X_CR, targets, field) if r.status == "ok"]
+    z_true = np.log(
+        field(transform_points(PAPER_X_CR, np.array([r.contact_point for r in records])))
+    )
+    z_true -= np.median(z_true)
+    beta = -0.4e-3 / np.log(6.0)  # 0.4 mm deeper over the six times stiffer blob
+    biased = [
+        dataclasses.replace(r, contact_point=r.contact_point + beta * z * r.normal)
+        for r, z in zip(records, z_true, strict=True)
+    ]
+    assert np.ptp(z_true) > 1.0  # the blob is probed
+    pts = points(records)
+    plain = register(phantom, biased, touch_bias_prior_m=None)
+    joint = register(phantom, biased)
+    assert registration_rms(plain.transform, PAPER_X_CR, pts) > 0.05e-3
+    assert registration_rms(joint.transform, PAPER_X_CR, pts) < 0.01e-3
+    u = joint.uncertainty
+    assert u.touch_bias_m == pytest.approx(beta, rel=0.05)
+    assert u.summary()["touch_bias_mm_per_efold"] == pytest.approx(beta * 1e3, rel=0.05)
+    assert np.isnan(plain.uncertainty.touch_bias_m)
+
+
+def test_the_touch_bias_term_is_left_out_where_the_stiffness_is_uniform(phantom):
+    """No stiffness spread, no stiffness-borne bias: the term is not
+    estimated and the pose and its floor are those without it."""
+    rng = np.random.default_rng(5)
+    records = [
+        dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, 0.2e-3) * r.normal)
+        for r in touches(phantom, PAPER_X_CR, n=60)
+    ]
+    joint = register(phantom, records, initial_guesses=[PAPER_X_CR], noise_m=0.2e-3)
+    plain = register(
+        phantom, records, initial_guesses=[PAPER_X_CR], noise_m=0.2e-3, touch_bias_prior_m=None
+    )
+    np.testing.assert_allclose(joint.transform, plain.transform, atol=1e-9)
+    assert np.isnan(joint.uncertainty.touch_bias_m)
+    assert joint.uncertainty.floor_rms_m == pytest.approx(plain.uncertainty.floor_rms_m, rel=1e-6)
+
+
+def test_low_r_squared_from_force_noise_alone_is_no_poor_fit(phantom):
+    """Soft tissue under the paper's 0.1 N: every probe's R^2 is low and its
+    residuals are the noise; none is left out for it. A probe whose forces
+    are scrambled among clean ones still is."""
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 60, 0)
+    rng = np.random.default_rng(2)
+    soft = simulate_probes(phantom, PAPER_X_CR, targets, 100.0, force_noise=0.1, rng=rng)
+    soft = [r for r in soft if r.status == "ok"]
+    kept, rejected = gate_probes(soft)
+    r2 = [t.fit.r_squared for t in kept]
+    assert np.median(r2) < 0.8  # the noise is as large as the force range
+    assert not [why for _, why in rejected if why.startswith("poor line fit")]

@@ -19,3 +19,14 @@ DEFORMATIONS = ("affine", "linear")
 # The registration methods (``systems.estimation.registration.register``):
 # the robust point-to-plane method on the probes' touches, and the paper's CMU.
 REGISTRATION_METHODS = ("robust", "cmu")
+
+# The touch bias's prior standard deviation, m per e-fold of stiffness
+# (``point_to_plane.touch_bias_regressor``): wide against what was measured (0.24-0.30
+# mm at the paper's noise on the livers), so the data decide wherever the
+# stiffness varies; where it hardly does, the prior keeps the term from
+# trading against the pose.
+DEFAULT_TOUCH_BIAS_PRIOR_M = 1e-3
+# ... and the log stiffness spread (standard deviation) below which it is
+# not estimated (``point_to_plane.register_touches``): a uniform tissue's
+# stiffness readings spread a few percent, one with inclusions about 1.
+TOUCH_BIAS_MIN_SPREAD = 0.2

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from systems.estimation.constants import DEFAULT_TOUCH_BIAS_PRIOR_M, TOUCH_BIAS_MIN_SPREAD
 from systems.estimation.errors import RegistrationError
 from systems.estimation.pose import rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
@@ -59,8 +60,16 @@ class ProbeGates:
     # direction of the guarded descent): on such a flank the ball slides
     # and the force control presses along the surface, deg.
     max_normal_angle_deg: float = 70.0
-    # The line fit of force against depth: at least this R^2.
+    # The line fit of force against depth: an R^2 under min_r_squared is a
+    # poor fit only if its RMS residual is also above misfit_ratio times the
+    # median of the session's probes (at least min_neighbours of them):
+    # where the force noise is as large as the force range (soft tissue,
+    # the paper's 0.1 N: the shared liver's probes read about 100 N/m, 0.3
+    # N over the ten steps), every probe's R^2 is low and the residuals
+    # are the noise, not a probe that slid (at R^2 alone, 35 of its 119
+    # probes were left out).
     min_r_squared: float = 0.5
+    misfit_ratio: float = 3.0
     # Stiffness against the neighbours within neighbour_radius_m (at least
     # min_neighbours of them): outside [median / ratio, median * ratio] is
     # implausible (a tumour is a few times stiffer than its tissue; a probe
@@ -74,6 +83,8 @@ class ProbeGates:
             raise ValueError(f"{label}.max_normal_angle_deg: must be in (0, 90] deg")
         if not 0 <= self.min_r_squared < 1:
             raise ValueError(f"{label}.min_r_squared: must be in [0, 1)")
+        if not self.misfit_ratio >= 1:
+            raise ValueError(f"{label}.misfit_ratio: must be at least 1")
         if not (self.neighbour_radius_m > 0 and self.neighbour_ratio > 1):
             raise ValueError(f"{label}.neighbour_radius_m / neighbour_ratio: must be > 0 and > 1")
         if self.min_neighbours < 1:
@@ -129,16 +140,29 @@ def gate_probes(records, gates=None):
         if fit.slope_N_per_m <= 0:
             rejected.append((r.probe_id, f"non-positive stiffness {fit.slope_N_per_m:.3g} N/m"))
             continue
-        if fit.r_squared < gates.min_r_squared:
+        touches.append(Touch(r.probe_id, point, normal, float(fit.slope_N_per_m), fit))
+    touches = _gate_fits(touches, rejected, gates)
+    return _gate_neighbours(touches, rejected, gates)
+
+
+def _gate_fits(touches, rejected, gates):
+    """The poor line fits: R^2 under the gate and a misfit above the session's."""
+    misfits = np.array([t.fit.rms_residual_N for t in touches])
+    typical = float(np.median(misfits)) if len(touches) >= gates.min_neighbours else 0.0
+    kept = []
+    for t, misfit in zip(touches, misfits, strict=True):
+        if t.fit.r_squared < gates.min_r_squared and misfit > gates.misfit_ratio * typical:
             rejected.append(
                 (
-                    r.probe_id,
-                    f"poor line fit: R^2 {fit.r_squared:.2f} < {gates.min_r_squared:g}",
+                    t.probe_id,
+                    f"poor line fit: R^2 {t.fit.r_squared:.2f} < {gates.min_r_squared:g} and "
+                    f"RMS residual {misfit:.3g} N > {gates.misfit_ratio:g} x the probes' "
+                    f"median {typical:.3g} N",
                 )
             )
             continue
-        touches.append(Touch(r.probe_id, point, normal, float(fit.slope_N_per_m), fit))
-    return _gate_neighbours(touches, rejected, gates)
+        kept.append(t)
+    return kept
 
 
 def _gate_neighbours(touches, rejected, gates):
@@ -189,6 +213,11 @@ class PoseUncertainty:
             noise, near 1 for a smooth model error.
         trusted: False when any reason below applies.
         reasons: Why the pose cannot be vouched for (empty if trusted).
+        touch_bias_m, touch_bias_std_m: The touch bias estimated with the
+            pose (``touch_bias_regressor``: m per e-fold of stiffness) and
+            its standard deviation; NaN when it was not modelled. The
+            covariance is the pose's marginal, with the bias's uncertainty
+            in it.
     """
 
     covariance: np.ndarray
@@ -199,6 +228,8 @@ class PoseUncertainty:
     residual_correlation: float
     trusted: bool
     reasons: list
+    touch_bias_m: float = float("nan")
+    touch_bias_std_m: float = float("nan")
 
     @property
     def std_rotation_deg(self):
@@ -218,6 +249,8 @@ class PoseUncertainty:
             "std_rotation_deg": [float(v) for v in self.std_rotation_deg],
             "condition_number": self.condition_number,
             "residual_correlation": self.residual_correlation,
+            "touch_bias_mm_per_efold": self.touch_bias_m * 1e3,
+            "touch_bias_std_mm_per_efold": self.touch_bias_std_m * 1e3,
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -259,7 +292,17 @@ def point_to_plane_residuals(surface, A, T):
     return Q, n, np.einsum("ij,ij->i", Q - C, n)
 
 
-def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits=None):
+def pose_uncertainty(
+    surface,
+    touch_points,
+    T,
+    points=None,
+    noise_m=None,
+    limits=None,
+    z=None,
+    beta=0.0,
+    bias_prior_m=None,
+):
     """The ``PoseUncertainty`` of X_CR = T from touches at ``touch_points`` (R).
 
     Args:
@@ -271,19 +314,30 @@ def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits
         noise_m: The touches' noise along the normal, m; None: the robust
             scale of the residuals (the plug-in estimate).
         limits: ``TrustLimits``.
+        z, beta, bias_prior_m: The touch bias estimated with the pose
+            (``refine_point_to_plane``); None: none.
     """
     limits = limits or TrustLimits()
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
     Q, n, r = point_to_plane_residuals(surface, A, T)
     center = Q.mean(axis=0)
     J = _jacobian(Q, n, center)
+    with_bias = z is not None
+    if with_bias:
+        z = np.asarray(z, dtype=float).reshape(-1)
+        r = r - beta * z
+        J = np.hstack([J, -z[:, None]])
     k = len(A)
     residual_rms = float(np.sqrt(np.mean(r**2)))
-    scale = _robust_scale(r) * np.sqrt(k / max(k - 6, 1))
+    scale = _robust_scale(r) * np.sqrt(k / max(k - J.shape[1], 1))
     sigma = float(noise_m) if noise_m is not None else scale
     eig = observability(Q, n)[0]
     condition = float(eig[-1] / eig[0]) if eig[0] > 0 else np.inf
-    covariance = sigma**2 * np.linalg.pinv(J.T @ J)
+    information = J.T @ J
+    if with_bias and bias_prior_m:
+        information[6, 6] += (sigma / bias_prior_m) ** 2
+    full = sigma**2 * np.linalg.pinv(information)
+    covariance = full[:6, :6]
     P = transform_points(T, A if points is None else np.asarray(points, float).reshape(-1, 3))
     # A point p moves by w x (p - center) + v: its variance is the trace of
     # A_p Cov A_p^T with A_p = [-[p - center]x, I].
@@ -327,6 +381,8 @@ def pose_uncertainty(surface, touch_points, T, points=None, noise_m=None, limits
         residual_correlation=correlation,
         trusted=not reasons,
         reasons=reasons,
+        touch_bias_m=float(beta) if with_bias else float("nan"),
+        touch_bias_std_m=float(np.sqrt(full[6, 6])) if with_bias else float("nan"),
     )
 
 
@@ -368,7 +424,16 @@ def _step(T, dx, center):
 
 
 def refine_point_to_plane(
-    surface, A, T, scale=None, max_iterations=100, tolerance=1e-8, robust=True
+    surface,
+    A,
+    T,
+    scale=None,
+    max_iterations=100,
+    tolerance=1e-8,
+    robust=True,
+    z=None,
+    beta=0.0,
+    bias_prior_m=None,
 ):
     """Gauss-Newton on the point-to-plane residuals of touches A (R) from X_CR = T.
 
@@ -376,27 +441,68 @@ def refine_point_to_plane(
         scale: The Cauchy weights' scale, m; None: the residuals' robust
             scale, re-estimated every iteration.
         robust: False: plain least squares (the final polish).
+        z, beta, bias_prior_m: The touch bias (``touch_bias_regressor``):
+            with z (k,) given, each touch's residual is r - beta z and beta
+            (m) is estimated with the pose, under a zero-mean Gaussian prior
+            of standard deviation ``bias_prior_m``; None: no bias term.
 
     Returns:
-        (T, residuals (k,), iterations, converged).
+        (T, residuals (k,) less the bias, iterations, converged, beta).
     """
     converged = False
     iterations = 0
+    A = np.asarray(A, dtype=float)
+    with_bias = z is not None
+    z = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
     while iterations < max_iterations and not converged:
         iterations += 1
         Q, n, r = point_to_plane_residuals(surface, A, T)
+        e = r - beta * z
         center = Q.mean(axis=0)
         J = _jacobian(Q, n, center)
-        w = np.ones_like(r)
-        if robust:
-            s = scale if scale is not None else _robust_scale(r, 1e-5)
-            w = 1.0 / (1.0 + (r / (_CAUCHY_K * s)) ** 2)
+        s = scale if scale is not None else _robust_scale(e, 1e-5)
+        w = 1.0 / (1.0 + (e / (_CAUCHY_K * s)) ** 2) if robust else np.ones_like(e)
+        if with_bias:
+            J = np.hstack([J, -z[:, None]])
         H = J.T @ (J * w[:, None])
-        dx = -np.linalg.lstsq(H, J.T @ (w * r), rcond=None)[0]
-        T = _step(T, dx, center)
+        g = J.T @ (w * e)
+        if with_bias:
+            # The prior beta ~ N(0, prior^2) against data weighted 1 / s^2.
+            lam = (s / bias_prior_m) ** 2 if bias_prior_m else 0.0
+            H[6, 6] += lam
+            g[6] += lam * beta
+        dx = -np.linalg.lstsq(H, g, rcond=None)[0]
+        T = _step(T, dx[:6], center)
+        if with_bias:
+            beta += float(dx[6])
         L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
-        converged = bool(np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:]) < tolerance)
-    return T, point_to_plane_residuals(surface, A, T)[2], iterations, converged
+        step = np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:6])
+        if with_bias:
+            step += abs(dx[6]) * float(np.sqrt(np.mean(z**2)))
+        converged = bool(step < tolerance)
+    r = point_to_plane_residuals(surface, A, T)[2] - beta * z
+    return T, r, iterations, converged, beta
+
+
+def touch_bias_regressor(touches):
+    """Each touch's log stiffness less the median: what its bias follows.
+
+    The touch is the onset of a fit of one contact law to the re-approach
+    (``systems.estimation.touch``), pressed on until the force stands out
+    of the noise. Where the tissue's law differs from the fit's (a buried
+    inclusion engaged on the way in, a ball that is not a paraboloid, real
+    tissue), the onset is off by an amount that grows with how far the
+    press went, which falls as the tissue stiffens: the touches over stiff
+    tissue read deeper or shallower than those over soft tissue by an
+    amount close to linear in log stiffness (at the paper's noise, on the
+    liver lobe and the shared liver, the touches' residuals at the true pose
+    correlate with log stiffness at about -0.9; a Monte Carlo of the fit on
+    a d^1.8 law gives -0.06 mm at 1e5 N/m^2 and -0.01 mm at 3e6). So the
+    registration estimates beta, in m per e-fold of stiffness, with the
+    pose: residual = distance to the CAD - beta z.
+    """
+    log_c = np.log([t.stiffness for t in touches])
+    return log_c - np.median(log_c)
 
 
 def robust_cost(r, scale):
@@ -411,13 +517,29 @@ def register_touches(
     outlier_sigmas=4.0,
     min_outlier_m=0.5e-3,
     max_iterations=100,
+    bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
+    bias_min_spread=TOUCH_BIAS_MIN_SPREAD,
 ):
     """Multi-start robust point-to-plane registration of ``Touch``es.
 
+    Args:
+        bias_prior_m: The prior standard deviation of the touch bias beta
+            (m per e-fold of stiffness, ``touch_bias_regressor``), estimated
+            with the pose; None: no bias term (the touches taken as they
+            read).
+        bias_min_spread: The bias term is used only when the touches' log
+            stiffness spreads at least this much (standard deviation): on
+            a uniform tissue there is no stiffness-borne bias to estimate,
+            and what little the stiffness varies follows the geometry, so a
+            term on it trades against the pose (noise-free, on a 15 mm
+            curvature radius, log stiffness spread 0.03: 0.65 mm without
+            the term, 1.16 mm with it).
+
     Returns:
-        dict with transform, residuals (of every touch at the final pose),
-        inliers (bool per touch), iterations, converged, seed_index,
-        seed_cost, scale.
+        dict with transform, residuals (of every touch at the final pose,
+        less the bias), inliers (bool per touch), iterations, converged,
+        seed_index, seed_cost, scale, beta (m; 0 without the bias term), z
+        (the regressor, or None).
     """
     if len(touches) < 6:
         raise RegistrationError(
@@ -426,24 +548,35 @@ def register_touches(
             "paper's CMU (method 'cmu'), which counts every sample"
         )
     A = np.array([t.point for t in touches])
+    z = touch_bias_regressor(touches) if bias_prior_m is not None else None
+    if z is not None and np.std(z) < bias_min_spread:
+        z = None
+    bias = {"z": z, "bias_prior_m": bias_prior_m}
     results = []
     for T0 in initial_guesses:
         T0 = np.asarray(T0, dtype=float)
-        T, r, it, ok = refine_point_to_plane(surface, A, T0, None, max_iterations)
-        results.append((T, r, it, ok))
+        results.append(refine_point_to_plane(surface, A, T0, None, max_iterations, **bias))
     # One scale for every seed's cost: the smallest robust scale among them.
-    scale = min(_robust_scale(r, 1e-5) for _, r, _, _ in results)
-    costs = np.array([robust_cost(r, scale) for _, r, _, _ in results])
+    scale = min(_robust_scale(r, 1e-5) for _, r, _, _, _ in results)
+    costs = np.array([robust_cost(r, scale) for _, r, _, _, _ in results])
     k = int(np.argmin(costs))
-    T, r, it, ok = results[k]
+    T, r, it, ok, beta = results[k]
     s = _robust_scale(r, 1e-5)
     inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)
     if inliers.sum() >= 6:
-        T, _, it2, ok = refine_point_to_plane(
-            surface, A[inliers], T, max_iterations=max_iterations, robust=False
+        T, _, it2, ok, beta = refine_point_to_plane(
+            surface,
+            A[inliers],
+            T,
+            scale=s,
+            max_iterations=max_iterations,
+            robust=False,
+            z=None if z is None else z[inliers],
+            beta=beta,
+            bias_prior_m=bias_prior_m,
         )
         it += it2
-        r = point_to_plane_residuals(surface, A, T)[2]
+        r = point_to_plane_residuals(surface, A, T)[2] - (0.0 if z is None else beta * z)
     else:
         inliers = np.ones(len(A), dtype=bool)
     return {
@@ -455,4 +588,6 @@ def register_touches(
         "seed_index": k,
         "seed_cost": costs,
         "scale": s,
+        "beta": beta if z is not None else 0.0,
+        "z": z,
     }

@@ -11,7 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from systems.estimation.constants import DEFORMATIONS, REGISTRATION_METHODS
+from systems.estimation.constants import (
+    DEFAULT_TOUCH_BIAS_PRIOR_M,
+    DEFORMATIONS,
+    REGISTRATION_METHODS,
+)
 from systems.estimation.errors import RegistrationError
 from systems.estimation.pose import (
     is_rigid,
@@ -553,6 +557,7 @@ def register(
     limits=None,
     deformation="affine",
     unobservable_ratio=1e-9,
+    touch_bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
 ):
     """Register probed points to a CAD surface, with the pose's uncertainty.
 
@@ -570,6 +575,11 @@ def register(
             uncertainty (None: estimated from the residuals).
         limits: ``point_to_plane.TrustLimits``.
         deformation: The CMU's depth model (method "cmu").
+        touch_bias_prior_m: The robust method estimates with the pose a
+            touch bias that follows the probes' log stiffness
+            (``point_to_plane.touch_bias_regressor``), under a Gaussian prior
+            of this standard deviation (m per e-fold); None: the touches as
+            they read.
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
@@ -613,7 +623,7 @@ def register(
         )
     A = np.array([t.point for t in touches])
     initial_guesses = _seeds(initial_guesses, initial_guess, A)
-    fit = p2p.register_touches(surface, touches, initial_guesses)
+    fit = p2p.register_touches(surface, touches, initial_guesses, bias_prior_m=touch_bias_prior_m)
     T = fit["transform"]
     inliers = fit["inliers"]
     kept = [t for t, ok in zip(touches, inliers, strict=True) if ok]
@@ -646,7 +656,10 @@ def register(
             )
         )
     points = np.vstack([s.points for s in sets])
-    uncertainty = p2p.pose_uncertainty(surface, A_in, T, points, noise_m, limits)
+    z = None if fit["z"] is None else fit["z"][inliers]
+    uncertainty = p2p.pose_uncertainty(
+        surface, A_in, T, points, noise_m, limits, z, fit["beta"], touch_bias_prior_m
+    )
     residuals = fit["residuals"][inliers]
     return RegistrationResult(
         transform=T,
