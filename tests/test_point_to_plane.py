@@ -173,6 +173,8 @@ def test_a_touch_bias_that_follows_the_stiffness_is_estimated_with_the_pose(phan
     assert u.touch_bias_m == pytest.approx(beta, rel=0.05)
     assert u.summary()["touch_bias_mm_per_efold"] == pytest.approx(beta * 1e3, rel=0.05)
     assert np.isnan(plain.uncertainty.touch_bias_m)
+    assert "touch bias" in registration_note(joint)
+    assert "touch bias" not in registration_note(plain)
 
 
 def test_the_touch_bias_term_is_left_out_where_the_stiffness_is_uniform(phantom):

@@ -20,6 +20,9 @@ is known:
   of a robust scale - Holland and Welsch 1977; the robust ICP variants of
   Zhang 1994 and Bergstrom and Edlund 2014), and the seeds are compared by
   one robust cost;
+- where the stiffness varies, a touch bias along the normal that follows
+  the probe's log stiffness (``touch_bias_regressor``) is estimated with
+  the pose, under a Gaussian prior;
 - a touch still off the surface by more than ``outlier_sigmas`` robust
   scales (and ``min_outlier_m``) at the solution is left out, and the pose
   is polished by plain Gauss-Newton on the rest;

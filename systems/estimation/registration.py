@@ -684,4 +684,6 @@ def registration_note(result):
     if u is None:
         return f"residual {result.rms * 1e3:.2f} mm"
     note = f"residual {u.residual_rms_m * 1e3:.2f}, floor {u.floor_rms_m * 1e3:.2f} mm"
+    if np.isfinite(u.touch_bias_m):
+        note += f", touch bias {u.touch_bias_m * 1e3:+.2f} mm/e-fold"
     return note + ("" if u.trusted else ", UNTRUSTED")
