@@ -32,6 +32,51 @@ import numpy as np
 SCENARIOS_FILE = os.path.join(os.path.dirname(__file__), "scenarios", "generalization.yaml")
 NOISES = {"none": (0.0, 0.0), "paper": (0.3e-3, 0.1)}
 DEVIATIONS_MM = (0.0, 0.3, 1.0)
+# The model-error floor's sample of the true surface: a grid this many a
+# side over the ROI.
+FLOOR_GRID_N = 25
+
+
+def model_error_floor(name, seed, deviation_mm):
+    """What a CAD model's error alone costs a rigid registration, mm.
+
+    The true surface under the ROI (a grid cast down the tool frame's -z onto
+    the organ at its true pose, no noise, no probe) registered point-to-plane
+    to the seed's deviating CAD model from the true pose; the RMS of that
+    pose against the true one over the same points. No registration of
+    touches on that part of the organ can be expected to do better: the
+    model's error there reads as a pose.
+    """
+    from matplotlib.path import Path
+
+    from models.cad import CadConfig, cad_model
+    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.point_to_plane import refine_point_to_plane
+    from systems.estimation.pose import transform_points
+    from systems.estimation.surface import SurfaceModel
+
+    if deviation_mm == 0:
+        return 0.0
+    scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
+    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
+    X = np.asarray(X_CR(scenario), dtype=float)
+    roi = np.asarray(scenario.roi_xy_m, dtype=float)
+    gx, gy = np.meshgrid(
+        np.linspace(roi[:, 0].min(), roi[:, 0].max(), FLOOR_GRID_N),
+        np.linspace(roi[:, 1].min(), roi[:, 1].max(), FLOOR_GRID_N),
+    )
+    xy = np.c_[gx.ravel(), gy.ravel()]
+    xy = xy[Path(roi).contains_points(xy)]
+    origins_R = np.c_[xy, np.full(len(xy), 1.0)]
+    true = SurfaceModel(mesh)
+    hits, _, hit = true.raycast(
+        transform_points(X, origins_R), np.tile(X[:3, :3] @ [0.0, 0.0, -1.0], (len(xy), 1))
+    )
+    points_R = transform_points(np.linalg.inv(X), hits[hit])
+    cad = SurfaceModel(cad_model(mesh, CadConfig(deviation_m=deviation_mm * 1e-3), seed))
+    T = refine_point_to_plane(cad, points_R, X, robust=False)[0]
+    return registration_rms(T, X, points_R) * 1e3
 
 
 def one_session(task):
@@ -121,8 +166,9 @@ def summarize(rows):
     )
     lines = [
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
-        "| max | median RMS/floor | 90th pct RMS/floor | untrusted | failed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| max | median RMS/floor | 90th pct RMS/floor | untrusted | failed "
+        "| CAD-error floor, median (mm) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -133,7 +179,8 @@ def summarize(rows):
         ok = [r for r in rs if r["rms_mm"] is not None]
         if not ok:
             lines.append(
-                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | {len(rs)} |"
+                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - "
+                f"| {len(rs)} | - |"
             )
             continue
         rms = np.array([r["rms_mm"] for r in ok])
@@ -142,9 +189,42 @@ def summarize(rows):
             f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {len(rs)} | {np.median(rms):.2f} "
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
             f"| {np.percentile(ratio, 90):.2f} | {sum(not r['trusted'] for r in ok)} "
-            f"| {len(rs) - len(ok)} |"
+            f"| {len(rs) - len(ok)} | {_model_floor(ok)} |"
         )
     return "\n".join(lines)
+
+
+def _model_floor(rows):
+    values = [r["model_floor_mm"] for r in rows if r.get("model_floor_mm") is not None]
+    return f"{np.median(values):.2f}" if values else "-"
+
+
+def _read_rows(path):
+    """The runs of an earlier benchmark's CSV, numbers as numbers."""
+    numeric = {"seed", "probes", "usable", "cad_deviation_mm", "rms_mm", "floor_mm"}
+    numeric |= {"residual_mm", "condition", "rejected", "wall_s", "model_floor_mm"}
+    rows = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            for key in numeric & set(row):
+                row[key] = None if row[key] in ("", "None") else float(row[key])
+            if "trusted" in row:
+                row["trusted"] = row["trusted"] == "True"
+            rows.append(row)
+    return rows
+
+
+def add_model_floors(rows):
+    """Each deviating-CAD row's ``model_error_floor`` (computed once a draw)."""
+    cache = {}
+    for r in rows:
+        if r["registration"] == "session" or not r.get("cad_deviation_mm"):
+            continue
+        key = (r["organ"], int(r["seed"]), float(r["cad_deviation_mm"]))
+        if key not in cache:
+            cache[key] = model_error_floor(*key)
+        r["model_floor_mm"] = cache[key]
+    return rows
 
 
 def main(argv=None):
@@ -155,7 +235,21 @@ def main(argv=None):
     parser.add_argument("--scenarios", nargs="+")
     parser.add_argument("--noises", nargs="+", default=list(NOISES), choices=list(NOISES))
     parser.add_argument("--out", default="analysis/registration")
+    parser.add_argument(
+        "--table-from",
+        metavar="CSV",
+        help="no sessions: the table of an earlier run's CSV, with the CAD-error floors added",
+    )
     args = parser.parse_args(argv)
+    if args.table_from:
+        rows = add_model_floors(_read_rows(args.table_from))
+        seeds = sorted({int(r["seed"]) for r in rows})
+        names = list(dict.fromkeys(r["organ"] for r in rows))
+        header = (
+            f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds[0]}-"
+            f"{seeds[-1]}), quasistatic EI sessions (table from {args.table_from})."
+        )
+        return _write(args.out, rows, header)
     from models.scenarios import scenario_names
 
     names = args.scenarios or scenario_names(SCENARIOS_FILE)
@@ -173,23 +267,37 @@ def main(argv=None):
                 f"{r['noise']} seed {r['seed']}: session {rms}",
                 flush=True,
             )
-    os.makedirs(args.out, exist_ok=True)
-    stem = os.path.join(args.out, "generalization")
+    add_model_floors(rows)
+    header = (
+        f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
+        f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
+        f"{time.perf_counter() - t0:.0f} s on {args.workers} workers."
+    )
+    return _write(args.out, rows, header)
+
+
+def _write(out, rows, header):
+    os.makedirs(out, exist_ok=True)
+    stem = os.path.join(out, "generalization")
     fields = list(dict.fromkeys(k for r in rows for k in r))
     with open(stem + ".csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    text = (
-        f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
-        f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
-        f"{time.perf_counter() - t0:.0f} s on {args.workers} workers.\n\n{summarize(rows)}\n"
-    )
+    text = f"{header}\n\n{FLOOR_NOTE}\n\n{summarize(rows)}\n"
     with open(stem + ".md", "w") as f:
         f.write(text)
     print(text)
     print(f"wrote {stem}.csv and {stem}.md")
     return 0
+
+
+FLOOR_NOTE = (
+    "RMS/floor: against the predicted floor of the touches' noise. CAD-error floor: the "
+    "true surface under the ROI (no noise, no probe) registered to the deviating CAD model "
+    "from the true pose (model_error_floor): what the model's error alone costs a rigid "
+    "registration there."
+)
 
 
 if __name__ == "__main__":

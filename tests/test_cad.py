@@ -80,3 +80,13 @@ def test_a_mismatched_cad_costs_accuracy_and_the_uncertainty_says_so(organ):
     plain = register(cad, records).uncertainty
     assert plain.residual_correlation > 0.5
     assert any("correlate" in r for r in plain.reasons)
+
+
+def test_the_cad_error_floor_is_zero_for_an_exact_model_and_grows_with_the_deviation():
+    """The benchmark's floor of a CAD model's error (a rigid fit of the true
+    surface under the ROI to the deviating model, from the true pose)."""
+    from analysis.registration_generalization import model_error_floor
+
+    assert model_error_floor("bean", 0, 0.0) == 0.0
+    small, large = model_error_floor("bean", 0, 0.3), model_error_floor("bean", 0, 1.0)
+    assert 0.01 < small < large
