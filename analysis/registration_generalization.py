@@ -47,13 +47,12 @@ def model_error_floor(name, seed, deviation_mm):
     touches on that part of the organ can be expected to do better: the
     model's error there reads as a pose.
     """
-    from matplotlib.path import Path
-
     from models.cad import CadConfig, cad_model
-    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
+    from models.features import top_surface
+    from models.scenarios import X_CR, X_WC, load_scenario, organ_mesh, realize_pose
+    from systems.estimation.domain import RegionOfInterest
     from systems.estimation.metrics import registration_rms
     from systems.estimation.point_to_plane import refine_point_to_plane
-    from systems.estimation.pose import transform_points
     from systems.estimation.surface import SurfaceModel
 
     if deviation_mm == 0:
@@ -61,19 +60,11 @@ def model_error_floor(name, seed, deviation_mm):
     scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
     mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
     X = np.asarray(X_CR(scenario), dtype=float)
-    roi = np.asarray(scenario.roi_xy_m, dtype=float)
-    gx, gy = np.meshgrid(
-        np.linspace(roi[:, 0].min(), roi[:, 0].max(), FLOOR_GRID_N),
-        np.linspace(roi[:, 1].min(), roi[:, 1].max(), FLOOR_GRID_N),
-    )
-    xy = np.c_[gx.ravel(), gy.ravel()]
-    xy = xy[Path(roi).contains_points(xy)]
-    origins_R = np.c_[xy, np.full(len(xy), 1.0)]
-    true = SurfaceModel(mesh)
-    hits, _, hit = true.raycast(
-        transform_points(X, origins_R), np.tile(X[:3, :3] @ [0.0, 0.0, -1.0], (len(xy), 1))
-    )
-    points_R = transform_points(np.linalg.inv(X), hits[hit])
+    # The tool frame R is the world W: the organ posed there, cast from above.
+    mesh_W = mesh.copy().apply_transform(X_WC(scenario))
+    grid = RegionOfInterest(scenario.roi_xy_m).grid(n=FLOOR_GRID_N)
+    points_R, _ = top_surface(mesh_W, grid, missing="nan")
+    points_R = points_R[np.all(np.isfinite(points_R), axis=1)]
     cad = SurfaceModel(cad_model(mesh, CadConfig(deviation_m=deviation_mm * 1e-3), seed))
     T = refine_point_to_plane(cad, points_R, X, robust=False)[0]
     return registration_rms(T, X, points_R) * 1e3
@@ -201,13 +192,17 @@ def _model_floor(rows):
 
 def _read_rows(path):
     """The runs of an earlier benchmark's CSV, numbers as numbers."""
-    numeric = {"seed", "probes", "usable", "cad_deviation_mm", "rms_mm", "floor_mm"}
-    numeric |= {"residual_mm", "condition", "rejected", "wall_s", "model_floor_mm"}
+    counts = {"seed", "probes", "usable", "rejected"}
+    numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
+    numeric |= {"model_floor_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
-            for key in numeric & set(row):
-                row[key] = None if row[key] in ("", "None") else float(row[key])
+            for key in (numeric | counts) & set(row):
+                if row[key] in ("", "None"):
+                    row[key] = None
+                else:
+                    row[key] = int(row[key]) if key in counts else float(row[key])
             if "trusted" in row:
                 row["trusted"] = row["trusted"] == "True"
             rows.append(row)
