@@ -278,6 +278,11 @@ def vtk_text(vertices, tets):
     return "\n".join(lines) + "\n"
 
 
+def _key_vertices(vertices, decimals=9):
+    """The vertices as the cache key counts them: rounded to 1e-9 m (+0.0 folds -0.0)."""
+    return np.round(np.ascontiguousarray(vertices, dtype=np.float64), decimals) + 0.0
+
+
 def compliant_mesh_files(
     mesh, max_volume, name="tissue", directory=None, min_ratio=2.0, mesher=DEFAULT_MESHER
 ):
@@ -301,7 +306,11 @@ def compliant_mesh_files(
     directory = directory or cache_dir()
     h = hashlib.sha1()
     h.update(_VERSION.encode())
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    # The vertices to the nanometre: a generated organ's surface differs in
+    # its last bits from one machine (numpy build, CPU) to another (numpy's
+    # vectorized sin and cos), and the exact bits would miss the shipped
+    # tetrahedra of the very same surface.
+    h.update(_key_vertices(mesh.vertices).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     h.update(f"{max_volume:.9g} {min_ratio:.6g} {mesher}".encode())
     if mesher == "ftetwild":

@@ -366,6 +366,13 @@ def test_collision_surface_is_the_organ_mesh_and_is_cached(
     assert not list(cwd.iterdir()), f"{mesher} left {list(cwd.iterdir())} in the working folder"
     moved = mesh.copy().apply_translation([1e-4, 0, 0])
     assert files(moved)["key"] != first["key"]
+    # The same surface to its last bits (another machine's sin and cos): the
+    # same cache entry, so the same shipped tetrahedra.
+    ulp = mesh.copy()
+    ulp.vertices = np.nextafter(mesh.vertices, np.inf)
+    assert not np.array_equal(ulp.vertices, mesh.vertices)
+    same = files(ulp)
+    assert same["cached"] and same["key"] == first["key"]
     surface = boundary_of(first["vtk"])
     assert surface.is_watertight, "the tetrahedra's boundary is a closed surface"
     boundary = surface.vertices[np.unique(surface.faces)]
