@@ -48,24 +48,31 @@ def model_error_floor(name, seed, deviation_mm):
     model's error there reads as a pose.
     """
     from models.cad import CadConfig, cad_model
-    from models.features import top_surface
-    from models.scenarios import X_CR, X_WC, load_scenario, organ_mesh, realize_pose
-    from systems.estimation.domain import RegionOfInterest
-    from systems.estimation.metrics import registration_rms
-    from systems.estimation.point_to_plane import refine_point_to_plane
+    from models.scenarios import load_scenario, organ_mesh, realize_pose
     from systems.estimation.surface import SurfaceModel
 
     if deviation_mm == 0:
         return 0.0
     scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
     mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
+    cad = SurfaceModel(cad_model(mesh, CadConfig(deviation_m=deviation_mm * 1e-3), seed))
+    return _cad_error_floor(scenario, mesh, cad)
+
+
+def _cad_error_floor(scenario, mesh, cad):
+    """``model_error_floor`` of a drawn scenario, its organ and its CAD ``SurfaceModel``, mm."""
+    from models.features import top_surface
+    from models.scenarios import X_CR, X_WC
+    from systems.estimation.domain import RegionOfInterest
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.point_to_plane import refine_point_to_plane
+
     X = np.asarray(X_CR(scenario), dtype=float)
     # The tool frame R is the world W: the organ posed there, cast from above.
     mesh_W = mesh.copy().apply_transform(X_WC(scenario))
     grid = RegionOfInterest(scenario.roi_xy_m).grid(n=FLOOR_GRID_N)
     points_R, _ = top_surface(mesh_W, grid, missing="nan")
     points_R = points_R[np.all(np.isfinite(points_R), axis=1)]
-    cad = SurfaceModel(cad_model(mesh, CadConfig(deviation_m=deviation_mm * 1e-3), seed))
     T = refine_point_to_plane(cad, points_R, X, robust=False)[0]
     return registration_rms(T, X, points_R) * 1e3
 
@@ -139,12 +146,16 @@ def _one_session(task):
     for deviation in DEVIATIONS_MM:
         cad = cad_model(mesh, CadConfig(deviation_m=deviation * 1e-3), seed)
         surface = SurfaceModel(cad)
+        # The deviating model's own floor, here where the organ and the
+        # model are already made (and in the workers).
+        floor = _cad_error_floor(scenario, mesh, surface) if deviation else None
         for method in ("robust", "cmu") if deviation == 0 else ("robust",):
             try:
                 result = register(surface, records, method=method)
                 rows.append(row(method, deviation, result))
             except RegistrationError as err:
                 rows.append(row(method, deviation, None, str(err)))
+            rows[-1]["model_floor_mm"] = floor
     return rows
 
 
@@ -210,7 +221,7 @@ def _read_rows(path):
 
 
 def add_model_floors(rows):
-    """Each deviating-CAD row's ``model_error_floor`` (computed once a draw)."""
+    """Each deviating-CAD row's ``model_error_floor``, computed anew (once a draw)."""
     cache = {}
     for r in rows:
         if r["registration"] == "session" or not r.get("cad_deviation_mm"):
@@ -262,7 +273,6 @@ def main(argv=None):
                 f"{r['noise']} seed {r['seed']}: session {rms}",
                 flush=True,
             )
-    add_model_floors(rows)
     header = (
         f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
         f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
