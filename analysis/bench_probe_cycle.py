@@ -105,7 +105,7 @@ def main(argv=None):
 
     if not args.levers_only:
         print(
-            "Per scenario, the scenario's settings (h = 2 ms, 2 mm probe tessellation), "
+            "Per scenario, the scenario's settings (h = 2 ms, 1 mm probe tessellation), "
             "noise-free sensing:"
         )
         print(HEADER)
@@ -125,10 +125,12 @@ def main(argv=None):
     levers = [
         ("h 1 ms, hint 1 mm, slow dwell", {"time_step": 1e-3, "hint": 1e-3}, SLOW),
         ("h 1 ms, hint 1 mm", {"time_step": 1e-3, "hint": 1e-3}, ProbingConfig()),
-        ("h 2 ms, hint 1 mm", {"hint": 1e-3}, ProbingConfig()),
-        ("h 1 ms, hint 2 mm", {"time_step": 1e-3}, ProbingConfig()),
-        ("h 2 ms, hint 2 mm (scenario)", {}, ProbingConfig()),
-        ("h 2 ms, hint 2 mm, slow dwell", {}, SLOW),
+        ("h 2 ms, hint 1 mm (scenario)", {"hint": 1e-3}, ProbingConfig()),
+        ("h 2 ms, hint 1 mm, slow dwell", {"hint": 1e-3}, SLOW),
+        # A 2 mm hint is 30 % faster but its facets read touches up to 0.06 mm
+        # late, by direction, which a curved organ's registration cannot fit.
+        ("h 1 ms, hint 2 mm", {"time_step": 1e-3, "hint": 2e-3}, ProbingConfig()),
+        ("h 2 ms, hint 2 mm", {"hint": 2e-3}, ProbingConfig()),
     ]
     results = []
     for label, kw, config in levers:

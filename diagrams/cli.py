@@ -12,6 +12,8 @@ from diagrams.session import write_json as _write_json
 
 # SI inside; the command line speaks the paper's mm and degrees.
 from systems.estimation.constants import (
+    DEFAULT_MAX_MISALIGNMENT_DEG,
+    DEFAULT_MAX_MISALIGNMENT_M,
     DEFORMATIONS,
     FIDELITIES,
     MM,
@@ -85,6 +87,8 @@ def cmd_register(args):
         guess = pose_from_parameters(np.concatenate([g[:3] * MM, np.radians(g[3:])]))
     t0 = time.perf_counter()
     noise = None if args.touch_noise_mm is None else args.touch_noise_mm * MM
+    max_deg = args.max_misalignment_deg if args.max_misalignment_deg > 0 else None
+    max_m = args.max_misalignment_mm * MM if args.max_misalignment_mm > 0 else None
     result = register(
         surface,
         records,
@@ -92,6 +96,8 @@ def cmd_register(args):
         initial_guess=guess,
         deformation=args.deformation,
         noise_m=noise,
+        max_misalignment_deg=max_deg,
+        max_misalignment_m=max_m,
     )
     out = _register_result_json(result, args.mesh, args.probes)
     out["wall_time_s"] = time.perf_counter() - t0
@@ -497,6 +503,20 @@ def make_parser():
         type=float,
         help="the touches' noise along the normal, mm, for the pose's uncertainty "
         "(default: estimated from the residuals)",
+    )
+    reg.add_argument(
+        "--max-misalignment-deg",
+        type=float,
+        default=DEFAULT_MAX_MISALIGNMENT_DEG,
+        help="robust method: answer only with a pose within this rotation of the initial "
+        "guess (default %(default)g; 0: no bound)",
+    )
+    reg.add_argument(
+        "--max-misalignment-mm",
+        type=float,
+        default=DEFAULT_MAX_MISALIGNMENT_M * 1e3,
+        help="... and within this shift of the probes' centroid, mm (default %(default)g; "
+        "0: no bound)",
     )
     reg.add_argument(
         "--deformation",

@@ -87,7 +87,10 @@ class OrganConfig:
 class ProbeConfig:
     # Radius of the rigid probe ball, m (the paper: 9 mm silicone, 6.3 mm liver).
     radius_m: float = 9e-3
-    # Tessellation of the ball's rigid hydroelastic surface, m.
+    # Tessellation of the ball's rigid hydroelastic surface, m. Its facets
+    # read the touch late by up to their sag, by direction (0.024 mm at 1 mm,
+    # 0.06 mm at 2 mm); on a 15 mm curvature radius a 2 mm hint cost the
+    # noise-free registration 0.65 mm, 1 mm 0.08 mm.
     resolution_hint_m: float = 1e-3
     # Gains of the robot's built-in joint PD, N/m and N s/m.
     kp_N_per_m: float = 2e6

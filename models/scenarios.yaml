@@ -23,7 +23,7 @@
 
 multimodal:
   description: "Example 1: several stiff blobs under the silicone-like organ, no noise."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -39,7 +39,7 @@ multimodal:
 
 multimodal_noisy:
   description: "Example 2: the blobs of Example 1 perturbed, with the paper's sensor noise (0.3 mm, 0.1 N)."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -56,7 +56,7 @@ multimodal_noisy:
 
 silicone_artery:
   description: "Example 3: a mock artery (4 mm tube, 1 mm deep) across the silicone-like organ."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -73,7 +73,7 @@ silicone_artery:
 
 liver_inclusion:
   description: "Example 4: a triangular inclusion sutured into a liver-like lobe, a 7-vertex ROI, a 6.3 mm probe."
-  probe: { radius_m: 0.0063, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.0063, resolution_hint_m: 0.001 }
   organ:
     generator: liver_lobe
     base_modulus_Pa: 2.0e5

@@ -48,7 +48,11 @@ def AddCartesianProbe(plant, probe_radius, resolution_hint=1e-3, dissipation=1.0
         plant: A MultibodyPlant, not finalized.
         probe_radius: Radius of the rigid probe ball, m.
         resolution_hint: Tessellation of the ball's rigid hydroelastic
-            surface, m (1 mm reads 1% low at 3 mm depth, 2 mm 5% low).
+            surface, m (1 mm reads 1% low at 3 mm depth, 2 mm 5% low). The
+            facets lie inside the sphere, so the ball first feels the tissue
+            late by up to their sag, by an amount that depends on the
+            direction: on planes up to 0.024 mm at 1 mm, 0.06 mm at 2 mm
+            (tests/test_world.py).
         dissipation: Hunt-Crossley dissipation of the ball, s/m.
         kp, kd: Gains of the plant's built-in PD on each axis (N/m, N s/m),
             stable at h = 1 ms with p = 2e6.

@@ -4,13 +4,20 @@ import dataclasses
 
 import numpy as np
 import pytest
+import trimesh
 from conftest import paper_targets
 
 from systems.estimation.errors import RegistrationError
 from systems.estimation.metrics import registration_rms
-from systems.estimation.point_to_plane import ProbeGates, TrustLimits, gate_probes
+from systems.estimation.point_to_plane import (
+    ProbeGates,
+    TrustLimits,
+    gate_probes,
+    refine_point_to_plane,
+)
 from systems.estimation.pose import transform_points
 from systems.estimation.registration import register, registration_note
+from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import PAPER_X_CR, random_pose, roi_over_apex, simulate_probes
 
 
@@ -206,3 +213,74 @@ def test_low_r_squared_from_force_noise_alone_is_no_poor_fit(phantom):
     r2 = [t.fit.r_squared for t in kept]
     assert np.median(r2) < 0.8  # the noise is as large as the force range
     assert not [why for _, why in rejected if why.startswith("poor line fit")]
+
+
+def _ellipsoid(semi=(0.015, 0.025, 0.012)):
+    """A whole ellipsoid about C's origin: it fits its top's touches as well
+    turned over (180 deg about x) as the right way up."""
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=1.0)
+    mesh.apply_scale(semi)
+    return SurfaceModel(mesh)
+
+
+def _turn_over(X_CR):
+    F = np.eye(4)
+    F[:3, :3] = np.diag([1.0, -1.0, -1.0])  # 180 deg about C's x axis
+    return F @ X_CR
+
+
+def test_a_turned_over_fit_is_beyond_the_misalignment_bound_and_the_true_pose_is_found():
+    surface = _ellipsoid()
+    X_CR = random_pose(np.random.default_rng(4), np.radians(5), 2e-3)
+    records = touches(surface, X_CR, n=40)
+    flipped = _turn_over(X_CR)
+    # Without the bound the turned-over pose is kept: it fits exactly.
+    free = register(
+        surface,
+        records,
+        initial_guesses=[flipped],
+        max_misalignment_deg=None,
+        max_misalignment_m=None,
+    )
+    assert registration_rms(free.transform, X_CR, points(records)) > 10e-3
+    assert free.uncertainty.residual_rms_m < 1e-5
+    # With it (45 deg, 30 mm about the identity), the multi-start starts
+    # again about the identity and finds the pose.
+    bounded = register(surface, records, initial_guesses=[flipped])
+    assert registration_rms(bounded.transform, X_CR, points(records)) < 1e-5
+
+
+def test_no_pose_within_the_bound_is_an_error_that_says_what_to_do(phantom):
+    X_CR = PAPER_X_CR.copy()
+    turn = np.eye(4)
+    turn[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
+    X_CR = turn @ X_CR
+    records = touches(phantom, X_CR, n=40)
+    with pytest.raises(RegistrationError, match="misalignment bound.*initial guess closer"):
+        register(phantom, records, initial_guesses=[X_CR], max_misalignment_deg=45.0)
+    # Centred on a guess near the pose, the same bound admits it.
+    result = register(phantom, records, initial_guess=X_CR, max_misalignment_deg=45.0)
+    assert registration_rms(result.transform, X_CR, points(records)) < 1e-5
+    with pytest.raises(ValueError, match="max_rotation_deg"):
+        register(phantom, records, max_misalignment_deg=0.0)
+
+
+def test_the_refinement_settles_in_a_weakly_observed_valley():
+    # A small, round cap: rotation about its centre of curvature is barely
+    # observed. Undamped Gauss-Newton went back and forth there; the damped
+    # steps must stop in one minimum, the same from two starts.
+    surface = _ellipsoid()
+    X_CR = random_pose(np.random.default_rng(5), np.radians(5), 2e-3)
+    records = touches(surface, X_CR, n=80, seed=2, noise=1e-4)
+    kept, _ = gate_probes(records)
+    A = np.array([t.point for t in kept])
+    start = X_CR @ random_pose(np.random.default_rng(6), np.radians(2), 1e-3)
+    results = [
+        refine_point_to_plane(surface, A, T0, max_iterations=m)
+        for T0, m in ((X_CR, 100), (start, 100), (start, 400))
+    ]
+    for _, _, iterations, converged, _ in results:
+        assert converged and iterations < 100
+    P = points(records)
+    assert registration_rms(results[0][0], results[1][0], P) < 2e-5
+    assert registration_rms(results[1][0], results[2][0], P) < 1e-9

@@ -80,6 +80,46 @@ def test_finer_probe_tessellation_converges():
     assert np.all(np.abs(ratio - 1) < 0.03), f"0.5 mm hint: {ratio.round(3)}"
 
 
+def first_force_offsets(hint, tilts_deg=(0, 20, 28, 42, 50, 65), step=2e-6):
+    """How far past the geometric contact the tessellated ball first feels a
+    tilted slab, pressed along the slab's normal, at several tilts (m; > 0:
+    late). The slab's faces are planes, so the tissue adds no error of its
+    own: what is left is the ball's, a polyhedron inside its sphere."""
+    from pydrake.math import RollPitchYaw
+
+    radius = 9e-3
+    slab = trimesh.creation.box(extents=[0.08, 0.08, 0.03])
+    slab.apply_translation([0, 0, -0.015])
+    offsets = []
+    for tilt in tilts_deg:
+        X = RigidTransform(RollPitchYaw(np.radians(tilt), 0, np.radians(0.3 * tilt)), [0, 0, 0])
+
+        def build(plant, X=X):
+            robot = AddCartesianProbe(plant, radius, resolution_hint=hint)
+            return robot, AddTissue(plant, slab, X, SLAB_E, name="slab")
+
+        query = StaticProbe(build, radius).query()
+        n = X.rotation().matrix()[:, 2]
+        u = np.arange(0.2e-3, -0.3e-3, -step)  # the ball centre's height over the plane less r
+        forces = np.array([query.force((radius + ui) * n) @ n for ui in u])
+        offsets.append(-u[np.argmax(forces > 1e-9)])
+    return np.array(offsets)
+
+
+def test_probe_tessellation_touches_where_the_sphere_would():
+    # The touch is where the force begins; a tessellated ball begins late, by
+    # up to its facets' sag, and by an amount that depends on which facet
+    # meets the tissue: on a curved organ that reads as a surface the pose
+    # cannot fit (a 2 mm hint on the 9 mm ball: noise-free touches 0.07 mm
+    # deep on a 15 mm curvature radius, and the registration 0.65 mm off;
+    # a 1 mm hint: 0.02 mm and 0.08 mm). Measured here on planes: up to
+    # 0.024 mm late at 1 mm, 0.06 mm at 2 mm, 0.006 mm at 0.5 mm.
+    fine = first_force_offsets(1e-3)
+    assert np.all(np.abs(fine) < 0.03e-3), f"1 mm hint: first force {fine * 1e3} mm late"
+    coarse = first_force_offsets(2e-3)
+    assert np.max(coarse) > 0.04e-3, f"2 mm hint: first force {coarse * 1e3} mm late"
+
+
 def test_the_field_is_uniform_on_the_slab_and_drops_at_its_side_wall(slab):
     g = SLAB_E / SLAB_H
     centre = slab.pressure_gradient([0.0, 0.0, 0.0], [0, 0, 1])

@@ -7,7 +7,7 @@
 # SI units, as in models/scenarios.yaml; paths relative to this file.
 ellipsoid_r15:
   description: "A plain ellipsoid top, curvature radii 15 and 25 mm (a small, round organ)."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ: { generator: ellipsoid_r15, base_modulus_Pa: 1.5e5 }
   X_CR:
     translation: !UniformVector { min: [-0.006, -0.006, -0.006], max: [0.006, 0.006, 0.006] }
@@ -15,7 +15,7 @@ ellipsoid_r15:
   roi_xy_m: [[-0.01, -0.01], [0.01, -0.01], [0.01, 0.01], [-0.01, 0.01]]
 ellipsoid_r30:
   description: "A plain ellipsoid top, curvature radii 30 and 45 mm."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ: { generator: ellipsoid_r30, base_modulus_Pa: 1.5e5 }
   X_CR:
     translation: !UniformVector { min: [-0.006, -0.006, -0.006], max: [0.006, 0.006, 0.006] }
@@ -23,7 +23,7 @@ ellipsoid_r30:
   roi_xy_m: [[-0.014, -0.014], [0.014, -0.014], [0.014, 0.014], [-0.014, 0.014]]
 ellipsoid_r60:
   description: "A plain ellipsoid top, curvature radii 60 and 90 mm (nearly flat)."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ: { generator: ellipsoid_r60, base_modulus_Pa: 1.5e5 }
   X_CR:
     translation: !UniformVector { min: [-0.006, -0.006, -0.006], max: [0.006, 0.006, 0.006] }
@@ -31,7 +31,7 @@ ellipsoid_r60:
   roi_xy_m: [[-0.018, -0.018], [0.018, -0.018], [0.018, 0.018], [-0.018, 0.018]]
 bean:
   description: "A bent, dimpled bean: a concave side and flanks to about 70 degrees inside the ROI."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ: { generator: bean, base_modulus_Pa: 1.5e5 }
   X_CR:
     translation: !UniformVector { min: [-0.006, -0.006, -0.006], max: [0.006, 0.006, 0.006] }
@@ -39,7 +39,7 @@ bean:
   roi_xy_m: [[-0.02, -0.021], [0.02, -0.021], [0.02, 0.023], [-0.02, 0.023]]
 silicone_phantom:
   description: "Example 2's organ and blobs (the phantom), its pose drawn around the paper's."
-  probe: { radius_m: 0.009, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.009, resolution_hint_m: 0.001 }
   organ:
     generator: silicone_phantom
     base_modulus_Pa: 1.5e5
@@ -54,7 +54,7 @@ silicone_phantom:
   roi_xy_m: [[-0.023, -0.026], [0.017, -0.026], [0.017, 0.014], [-0.023, 0.014]]
 liver_lobe:
   description: "Example 4's liver lobe and inclusion, its pose drawn around Example 4's."
-  probe: { radius_m: 0.0063, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.0063, resolution_hint_m: 0.001 }
   organ:
     generator: liver_lobe
     base_modulus_Pa: 2.0e5
@@ -70,7 +70,7 @@ liver_lobe:
   roi_xy_m: [[-0.025, -0.016], [-0.010, -0.026], [0.010, -0.024], [0.019, -0.008], [0.016, 0.012], [-0.003, 0.019], [-0.021, 0.010]]
 shared_liver:
   description: "The shared, externally made liver mesh (needs ../shared/data) with a tumour, its pose drawn."
-  probe: { radius_m: 0.0063, resolution_hint_m: 0.002 }
+  probe: { radius_m: 0.0063, resolution_hint_m: 0.001 }
   organ:
     generator: ""
     mesh_file: ../../../shared/data/organs/liver-smooth.obj

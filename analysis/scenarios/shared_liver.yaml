@@ -4,7 +4,7 @@
 #   palpate run analysis/scenarios/shared_liver.yaml --fidelity quasistatic
 # Paths are relative to this file; SI units, as in models/scenarios.yaml.
 description: "The shared liver mesh (200 mm) with a buried tumour, the paper's Example 1-3 pose and protocol."
-probe: { radius_m: 0.0063, resolution_hint_m: 0.002 }
+probe: { radius_m: 0.0063, resolution_hint_m: 0.001 }
 organ:
   generator: ""
   mesh_file: ../../../shared/data/organs/liver-smooth.obj

@@ -30,3 +30,10 @@ DEFAULT_TOUCH_BIAS_PRIOR_M = 1e-3
 # not estimated (``point_to_plane.register_touches``): a uniform tissue's
 # stiffness readings spread a few percent, one with inclusions about 1.
 TOUCH_BIAS_MIN_SPREAD = 0.2
+# How far the robust registration may take the CAD from its initial guess: the
+# rotation (deg) and the shift of the touches' centroid (m). A solution beyond
+# is no answer to a misalignment of a few millimetres and degrees, however
+# well it fits: an ellipsoidal organ fits its touches as well upside down
+# (seen in session, 167 deg from the identity, 33.7 mm off, residual 0.10 mm).
+DEFAULT_MAX_MISALIGNMENT_DEG = 45.0
+DEFAULT_MAX_MISALIGNMENT_M = 0.03

@@ -41,7 +41,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from systems.estimation.constants import DEFAULT_TOUCH_BIAS_PRIOR_M, TOUCH_BIAS_MIN_SPREAD
+from systems.estimation.constants import (
+    DEFAULT_MAX_MISALIGNMENT_DEG,
+    DEFAULT_MAX_MISALIGNMENT_M,
+    DEFAULT_TOUCH_BIAS_PRIOR_M,
+    TOUCH_BIAS_MIN_SPREAD,
+)
 from systems.estimation.errors import RegistrationError
 from systems.estimation.pose import rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
@@ -51,6 +56,8 @@ from systems.estimation.stiffness import fit_probe_stiffness
 # Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
 # at Gaussian noise (Holland and Welsch 1977).
 _CAUCHY_K = 2.385
+# The robust scale is re-estimated over this many first iterations, then held.
+_SCALE_ITERATIONS = 10
 # The median absolute deviation of a normal sample is 0.6745 sigma.
 _MAD_TO_SIGMA = 1.4826
 
@@ -93,6 +100,61 @@ class ProbeGates:
         if self.min_neighbours < 1:
             raise ValueError(f"{label}.min_neighbours: must be at least 1")
         return self
+
+
+@dataclass
+class MisalignmentBound:
+    """How far a registration may take the CAD model from its initial guess.
+
+    The initial guess comes from the setup (the paper: the organ placed by
+    hand, a few millimetres and degrees off), so a pose far beyond it is no
+    answer however well it fits: a symmetric organ fits its touches as well
+    turned over, and a few early touches let the tracked pose walk there.
+    The multi-start keeps only the solutions within the bound.
+
+    Attributes:
+        center: 4x4 X_CR the bound is about (the initial guess; None: identity).
+        max_rotation_deg: Largest rotation from it, deg.
+        max_translation_m: Largest shift of the touches' centroid from where
+            the center puts it, m (the centroid, not the frame origin: a
+            rotation about a far origin is no shift of the organ).
+    """
+
+    center: object = None
+    max_rotation_deg: float = DEFAULT_MAX_MISALIGNMENT_DEG
+    max_translation_m: float = DEFAULT_MAX_MISALIGNMENT_M
+
+    def validate(self, label="bound"):
+        for name in ("max_rotation_deg", "max_translation_m"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"{label}.{name}: {value} must be positive")
+        if self.max_rotation_deg > 180:
+            raise ValueError(
+                f"{label}.max_rotation_deg: {self.max_rotation_deg} is above 180 deg; "
+                "give None for no bound"
+            )
+        return self
+
+    def offset(self, T, points):
+        """(rotation from the center, deg; the centroid's shift, m) of pose T."""
+        C = np.eye(4) if self.center is None else np.asarray(self.center, dtype=float)
+        R = C[:3, :3].T @ np.asarray(T, dtype=float)[:3, :3]
+        angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+        centroid = np.asarray(points, dtype=float).mean(axis=0)[None]
+        shift = np.linalg.norm(transform_points(T, centroid) - transform_points(C, centroid))
+        return float(angle), float(shift)
+
+    def admits(self, T, points):
+        angle, shift = self.offset(T, points)
+        return angle <= self.max_rotation_deg and shift <= self.max_translation_m
+
+    def describe(self, T, points):
+        angle, shift = self.offset(T, points)
+        return (
+            f"{angle:.0f} deg and {shift * 1e3:.1f} mm from the initial guess (bound "
+            f"{self.max_rotation_deg:g} deg, {self.max_translation_m * 1e3:g} mm)"
+        )
 
 
 @dataclass
@@ -438,11 +500,20 @@ def refine_point_to_plane(
     beta=0.0,
     bias_prior_m=None,
 ):
-    """Gauss-Newton on the point-to-plane residuals of touches A (R) from X_CR = T.
+    """Levenberg-Marquardt on the point-to-plane residuals of touches A (R) from X_CR = T.
+
+    Each step is Gauss-Newton's on the Cauchy-weighted (IRLS) residuals,
+    damped as Levenberg-Marquardt's (Marquardt 1963; the damping on the
+    diagonal of the normal equations) and kept only if it lowers the cost,
+    so the pose settles in a minimum instead of wandering: the cost is
+    piecewise smooth (the closest point moves from facet to facet), and
+    along a weakly observed direction undamped steps went back and forth,
+    200 iterations without converging, the pose anywhere in a 2 mm valley.
 
     Args:
         scale: The Cauchy weights' scale, m; None: the residuals' robust
-            scale, re-estimated every iteration.
+            scale, re-estimated over the first ``_SCALE_ITERATIONS``
+            iterations, then held (a moving scale moves the minimum).
         robust: False: plain least squares (the final polish).
         z, beta, bias_prior_m: The touch bias (``touch_bias_regressor``):
             with z (k,) given, each touch's residual is r - beta z and beta
@@ -451,38 +522,72 @@ def refine_point_to_plane(
 
     Returns:
         (T, residuals (k,) less the bias, iterations, converged, beta).
+        Converged: the step fell below ``tolerance`` (m of motion over the
+        touches), or no damped step lowers the cost any more.
     """
-    converged = False
-    iterations = 0
     A = np.asarray(A, dtype=float)
     with_bias = z is not None
     z = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
+    c = _CAUCHY_K
+
+    def evaluate(T, beta):
+        Q, n, r = point_to_plane_residuals(surface, A, T)
+        return Q, n, r - beta * z
+
+    def prior(s):
+        return (s / bias_prior_m) ** 2 if (with_bias and bias_prior_m) else 0.0
+
+    def cost(e, beta, s):
+        data = (c * s) ** 2 * np.log1p((e / (c * s)) ** 2) if robust else e**2
+        return 0.5 * float(np.sum(data)) + 0.5 * prior(s) * beta**2
+
+    Q, n, e = evaluate(T, beta)
+    s = scale if scale is not None else _robust_scale(e, 1e-5)
+    current = cost(e, beta, s)
+    mu = 1e-6  # the damping, relative to the normal equations' diagonal
+    converged = False
+    iterations = 0
     while iterations < max_iterations and not converged:
         iterations += 1
-        Q, n, r = point_to_plane_residuals(surface, A, T)
-        e = r - beta * z
         center = Q.mean(axis=0)
         J = _jacobian(Q, n, center)
-        s = scale if scale is not None else _robust_scale(e, 1e-5)
-        w = 1.0 / (1.0 + (e / (_CAUCHY_K * s)) ** 2) if robust else np.ones_like(e)
+        w = 1.0 / (1.0 + (e / (c * s)) ** 2) if robust else np.ones_like(e)
         if with_bias:
             J = np.hstack([J, -z[:, None]])
         H = J.T @ (J * w[:, None])
         g = J.T @ (w * e)
+        lam = prior(s)
         if with_bias:
-            # The prior beta ~ N(0, prior^2) against data weighted 1 / s^2.
-            lam = (s / bias_prior_m) ** 2 if bias_prior_m else 0.0
             H[6, 6] += lam
             g[6] += lam * beta
-        dx = -np.linalg.lstsq(H, g, rcond=None)[0]
-        T = _step(T, dx[:6], center)
-        if with_bias:
-            beta += float(dx[6])
         L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
-        step = np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:6])
-        if with_bias:
-            step += abs(dx[6]) * float(np.sqrt(np.mean(z**2)))
+        zs = float(np.sqrt(np.mean(z**2)))
+        D = np.diag(np.maximum(np.diag(H), 1e-12 * np.max(np.diag(H))))
+        while True:
+            dx = -np.linalg.lstsq(H + mu * D, g, rcond=None)[0]
+            T_new = _step(T, dx[:6], center)
+            beta_new = beta + float(dx[6]) if with_bias else beta
+            Q_new, n_new, e_new = evaluate(T_new, beta_new)
+            trial = cost(e_new, beta_new, s)
+            step = np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:6])
+            if with_bias:
+                step += abs(dx[6]) * zs
+            if trial <= current:
+                break
+            if step < tolerance or mu > 1e10:
+                # No step downhill, down to the tolerance: a minimum (or a
+                # facet's kink that no step along the local model crosses).
+                converged = True
+                break
+            mu *= 10.0
+        if converged:
+            break
+        T, beta, Q, n, e, current = T_new, beta_new, Q_new, n_new, e_new, trial
+        mu = max(mu / 10.0, 1e-9)
         converged = bool(step < tolerance)
+        if scale is None and iterations < _SCALE_ITERATIONS:
+            s = _robust_scale(e, 1e-5)
+            current = cost(e, beta, s)
     r = point_to_plane_residuals(surface, A, T)[2] - beta * z
     return T, r, iterations, converged, beta
 
@@ -522,10 +627,13 @@ def register_touches(
     max_iterations=100,
     bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
     bias_min_spread=TOUCH_BIAS_MIN_SPREAD,
+    bound=None,
 ):
     """Multi-start robust point-to-plane registration of ``Touch``es.
 
     Args:
+        bound: A ``MisalignmentBound``: the seeds whose solution lies beyond
+            it are not chosen (their cost is reported as inf); None: any.
         bias_prior_m: The prior standard deviation of the touch bias beta
             (m per e-fold of stiffness, ``touch_bias_regressor``), estimated
             with the pose; None: no bias term (the touches taken as they
@@ -542,7 +650,8 @@ def register_touches(
         dict with transform, residuals (of every touch at the final pose,
         less the bias), inliers (bool per touch), iterations, converged,
         seed_index, seed_cost, scale, beta (m; 0 without the bias term), z
-        (the regressor, or None).
+        (the regressor, or None), admissible (whether the chosen solution is
+        within the bound: False only when no seed's is).
     """
     if len(touches) < 6:
         raise RegistrationError(
@@ -562,6 +671,11 @@ def register_touches(
     # One scale for every seed's cost: the smallest robust scale among them.
     scale = min(_robust_scale(r, 1e-5) for _, r, _, _, _ in results)
     costs = np.array([robust_cost(r, scale) for _, r, _, _, _ in results])
+    admissible = np.ones(len(results), dtype=bool)
+    if bound is not None:
+        admissible = np.array([bound.admits(T, A) for T, _, _, _, _ in results])
+    if admissible.any():
+        costs[~admissible] = np.inf
     k = int(np.argmin(costs))
     T, r, it, ok, beta = results[k]
     s = _robust_scale(r, 1e-5)
@@ -593,4 +707,5 @@ def register_touches(
         "scale": s,
         "beta": beta if z is not None else 0.0,
         "z": z,
+        "admissible": bool(admissible[k]),
     }

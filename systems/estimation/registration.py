@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from systems.estimation.constants import (
+    DEFAULT_MAX_MISALIGNMENT_DEG,
+    DEFAULT_MAX_MISALIGNMENT_M,
     DEFAULT_TOUCH_BIAS_PRIOR_M,
     DEFORMATIONS,
     REGISTRATION_METHODS,
@@ -480,6 +482,20 @@ def _seeds(initial_guesses, initial_guess, points):
     return initial_guesses
 
 
+def _bound(initial_guess, max_deg, max_m):
+    """The ``MisalignmentBound`` about the initial guess, or None."""
+    from systems.estimation.point_to_plane import MisalignmentBound
+
+    if max_deg is None and max_m is None:
+        return None
+    center = None if initial_guess is None else np.asarray(initial_guess, dtype=float)
+    return MisalignmentBound(
+        center,
+        180.0 if max_deg is None else float(max_deg),
+        np.inf if max_m is None else float(max_m),
+    ).validate("registration bound")
+
+
 def _check_records(records):
     ids = [r.probe_id for r in records]
     if len(set(ids)) != len(ids):
@@ -558,6 +574,8 @@ def register(
     deformation="affine",
     unobservable_ratio=1e-9,
     touch_bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
+    max_misalignment_deg=DEFAULT_MAX_MISALIGNMENT_DEG,
+    max_misalignment_m=DEFAULT_MAX_MISALIGNMENT_M,
 ):
     """Register probed points to a CAD surface, with the pose's uncertainty.
 
@@ -580,13 +598,20 @@ def register(
             (``point_to_plane.touch_bias_regressor``), under a Gaussian prior
             of this standard deviation (m per e-fold); None: the touches as
             they read.
+        max_misalignment_deg, max_misalignment_m: The robust method answers
+            only with a pose within this rotation and this shift of the
+            touches' centroid of ``initial_guess`` (identity if None;
+            ``point_to_plane.MisalignmentBound``); when no seed's solution
+            is, it tries the default seeds about the guess, then raises.
+            None: no bound on that part.
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
 
     Raises:
         RegistrationError: too few usable probes, copied records, an invalid
-            seed, an unobservable pose.
+            seed, an unobservable pose, no pose within the misalignment
+            bound.
     """
     from systems.estimation import point_to_plane as p2p
 
@@ -623,7 +648,28 @@ def register(
         )
     A = np.array([t.point for t in touches])
     initial_guesses = _seeds(initial_guesses, initial_guess, A)
-    fit = p2p.register_touches(surface, touches, initial_guesses, bias_prior_m=touch_bias_prior_m)
+    bound = _bound(initial_guess, max_misalignment_deg, max_misalignment_m)
+    fit = p2p.register_touches(
+        surface, touches, initial_guesses, bias_prior_m=touch_bias_prior_m, bound=bound
+    )
+    if not fit["admissible"]:
+        # The seeds given (a tracked pose that walked off) found nothing
+        # within the bound: start again about the guess.
+        center = np.eye(4) if bound.center is None else bound.center
+        fit = p2p.register_touches(
+            surface,
+            touches,
+            default_initial_guesses(center, A),
+            bias_prior_m=touch_bias_prior_m,
+            bound=bound,
+        )
+        if not fit["admissible"]:
+            raise RegistrationError(
+                f"no pose within the misalignment bound fits the probes: the best is "
+                f"{bound.describe(fit['transform'], A)}. Give an initial guess closer to "
+                "the organ's pose (initial_guess), or a wider bound (max_misalignment_deg, "
+                "max_misalignment_m)"
+            )
     T = fit["transform"]
     inliers = fit["inliers"]
     kept = [t for t, ok in zip(touches, inliers, strict=True) if ok]
