@@ -83,7 +83,7 @@ def one_session(task):
     try:
         return _one_session(task)
     except Exception as err:  # a benchmark reports a failed run and goes on
-        name, noise, seed = task
+        name, noise, seed = task[:3]
         return [
             {
                 "organ": name,
@@ -97,33 +97,52 @@ def one_session(task):
         ]
 
 
-def _one_session(task):
-    name, noise, seed = task
-    from diagrams.station import MakePalpationStation, RunPalpation
-    from models.cad import CadConfig, cad_model
-    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
-    from systems.estimation.errors import RegistrationError
-    from systems.estimation.metrics import registration_rms
-    from systems.estimation.registration import register
-    from systems.estimation.surface import SurfaceModel
+def _drawn(name, noise, seed):
+    """The seed's scenario (pose drawn, the noise set) and its organ mesh."""
+    from models.scenarios import load_scenario, organ_mesh, realize_pose
 
     scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
     position, force = NOISES[noise]
     sensor = dataclasses.replace(scenario.sensor, position_noise_m=position, force_noise_N=force)
     scenario = dataclasses.replace(scenario, sensor=sensor)
-    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
-    X_true = X_CR(scenario)
+    return scenario, organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
+
+
+def log_path(logs, name, noise, seed):
+    return os.path.join(logs, f"{name}__{noise}__s{seed}.csv")
+
+
+def _one_session(task):
+    name, noise, seed, logs = task
+    from diagrams.station import MakePalpationStation, RunPalpation
+    from models.scenarios import X_CR
+
+    scenario, mesh = _drawn(name, noise, seed)
     n = scenario.n_initial + scenario.n_probes
     t0 = time.perf_counter()
-    station = MakePalpationStation(scenario, fidelity="quasistatic", seed=seed, organ_C=mesh)
+    # The session's own log (written as it is made), for re-registering later
+    # without simulating again (--from-logs).
+    path = None if logs is None else log_path(logs, name, noise, seed)
+    station = MakePalpationStation(
+        scenario, fidelity="quasistatic", seed=seed, organ_C=mesh, log_path=path
+    )
     records, estimate, _ = RunPalpation(station, n)
     wall = time.perf_counter() - t0
-    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
-    base = {"organ": name, "noise": noise, "seed": seed, "probes": n}
-    base["usable"] = sum(r.status in ("ok", "force_limit") for r in records)
-    rows = []
+    session = _row(name, noise, seed, records, X_CR(scenario), "session", 0.0)
+    session = session(estimate["registration"], estimate["registration_error"])
+    session["wall_s"] = wall
+    return [session, *reregister(name, noise, seed, records, scenario, mesh)]
 
-    def row(kind, deviation, result, error=None):
+
+def _row(name, noise, seed, records, X_true, kind, deviation):
+    """A function of (result or None, error) that makes the run's row."""
+    from systems.estimation.metrics import registration_rms
+
+    points = np.vstack([r.positions for r in records if r.n_samples] or [np.zeros((0, 3))])
+    base = {"organ": name, "noise": noise, "seed": seed, "probes": len(records)}
+    base["usable"] = sum(r.status in ("ok", "force_limit") for r in records)
+
+    def row(result, error=None):
         out = dict(base, registration=kind, cad_deviation_mm=deviation)
         if result is None:
             out.update(rms_mm=None, floor_mm=None, trusted=None, rejected=None, error=error)
@@ -135,14 +154,28 @@ def _one_session(task):
                 residual_mm=u.residual_rms_m * 1e3,
                 condition=u.condition_number,
                 trusted=u.trusted,
+                reasons="; ".join(u.reasons),
                 rejected=len(result.rejected),
                 error=None,
             )
         return out
 
-    reg = estimate["registration"]
-    rows.append(row("session", 0.0, reg, estimate["registration_error"]))
-    rows[-1]["wall_s"] = wall
+    return row
+
+
+def reregister(name, noise, seed, records, scenario=None, mesh=None):
+    """A session log registered again, from the paper's guess, to the exact
+    and the deviating CAD models: the rows (robust and CMU on the exact one)."""
+    from models.cad import CadConfig, cad_model
+    from models.scenarios import X_CR
+    from systems.estimation.errors import RegistrationError
+    from systems.estimation.registration import register
+    from systems.estimation.surface import SurfaceModel
+
+    if scenario is None:
+        scenario, mesh = _drawn(name, noise, seed)
+    X_true = X_CR(scenario)
+    rows = []
     for deviation in DEVIATIONS_MM:
         cad = cad_model(mesh, CadConfig(deviation_m=deviation * 1e-3), seed)
         surface = SurfaceModel(cad)
@@ -150,13 +183,21 @@ def _one_session(task):
         # model are already made (and in the workers).
         floor = _cad_error_floor(scenario, mesh, surface) if deviation else None
         for method in ("robust", "cmu") if deviation == 0 else ("robust",):
+            row = _row(name, noise, seed, records, X_true, method, deviation)
             try:
-                result = register(surface, records, method=method)
-                rows.append(row(method, deviation, result))
+                rows.append(row(register(surface, records, method=method)))
             except RegistrationError as err:
-                rows.append(row(method, deviation, None, str(err)))
+                rows.append(row(None, str(err)))
             rows[-1]["model_floor_mm"] = floor
     return rows
+
+
+def reregister_log(task):
+    """``reregister`` of a log written by an earlier run (--from-logs)."""
+    from systems.estimation.probe_log import read_probe_log
+
+    name, noise, seed, logs = task
+    return reregister(name, noise, seed, read_probe_log(log_path(logs, name, noise, seed)))
 
 
 def summarize(rows):
@@ -242,6 +283,17 @@ def main(argv=None):
     parser.add_argument("--noises", nargs="+", default=list(NOISES), choices=list(NOISES))
     parser.add_argument("--out", default="analysis/registration")
     parser.add_argument(
+        "--logs",
+        metavar="DIR",
+        help="write each session's probe log here (default: OUT/logs)",
+    )
+    parser.add_argument(
+        "--from-logs",
+        metavar="DIR",
+        help="no sessions: register the logs of an earlier run again (its session rows "
+        "from DIR/sessions.csv)",
+    )
+    parser.add_argument(
         "--table-from",
         metavar="CSV",
         help="no sessions: the table of an earlier run's CSV, with the CAD-error floors added",
@@ -260,35 +312,60 @@ def main(argv=None):
 
     names = args.scenarios or scenario_names(SCENARIOS_FILE)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    tasks = [(name, noise, seed) for name in names for noise in args.noises for seed in seeds]
+    logs = args.from_logs or args.logs or os.path.join(args.out, "logs")
+    os.makedirs(logs, exist_ok=True)
+    tasks = [(n, noise, seed, logs) for n in names for noise in args.noises for seed in seeds]
     t0 = time.perf_counter()
     rows = []
+    sessions = []
+    if args.from_logs:
+        sessions = [
+            r
+            for r in _read_rows(os.path.join(logs, "sessions.csv"))
+            if (r["organ"], r["noise"], int(r["seed"])) in {t[:3] for t in tasks}
+        ]
+    work = reregister_log if args.from_logs else one_session
     with ProcessPoolExecutor(args.workers) as pool:
-        for k, result in enumerate(pool.map(one_session, tasks), 1):
+        for k, result in enumerate(pool.map(work, tasks), 1):
             rows.extend(result)
             r = result[0]
+            if not args.from_logs:
+                sessions.append(r)
             rms = "failed" if r["rms_mm"] is None else f"{r['rms_mm']:.2f} mm"
             print(
                 f"[{k}/{len(tasks)} {time.perf_counter() - t0:.0f} s] {r['organ']} "
-                f"{r['noise']} seed {r['seed']}: session {rms}",
+                f"{r['noise']} seed {r['seed']}: {r['registration']} {rms}",
                 flush=True,
             )
-    header = (
-        f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
-        f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
-        f"{time.perf_counter() - t0:.0f} s on {args.workers} workers."
-    )
+    if args.from_logs:
+        rows = sessions + rows
+        header = (
+            f"Registration on {len(names)} organs, poses drawn per seed (seeds "
+            f"{seeds.start}-{seeds.stop - 1}), the quasistatic EI sessions' logs of {logs} "
+            f"registered again in {time.perf_counter() - t0:.0f} s on {args.workers} workers."
+        )
+    else:
+        _write_csv(os.path.join(logs, "sessions.csv"), sessions)
+        header = (
+            f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds.start}-"
+            f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
+            f"{time.perf_counter() - t0:.0f} s on {args.workers} workers."
+        )
     return _write(args.out, rows, header)
+
+
+def _write_csv(path, rows):
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def _write(out, rows, header):
     os.makedirs(out, exist_ok=True)
     stem = os.path.join(out, "generalization")
-    fields = list(dict.fromkeys(k for r in rows for k in r))
-    with open(stem + ".csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
+    _write_csv(stem + ".csv", rows)
     text = f"{header}\n\n{FLOOR_NOTE}\n\n{summarize(rows)}\n"
     with open(stem + ".md", "w") as f:
         f.write(text)

@@ -643,8 +643,9 @@ def register_touches(
             a uniform tissue there is no stiffness-borne bias to estimate,
             and what little the stiffness varies follows the geometry, so a
             term on it trades against the pose (noise-free, on a 15 mm
-            curvature radius, log stiffness spread 0.03: 0.65 mm without
-            the term, 1.16 mm with it).
+            curvature radius, log stiffness spread 0.02-0.03: 0.65 mm
+            without the term, 1.16 mm with it, with the probe's 2 mm
+            tessellation; 0.078 and 0.093 mm with the 1 mm one).
 
     Returns:
         dict with transform, residuals (of every touch at the final pose,
