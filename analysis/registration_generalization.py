@@ -151,6 +151,8 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
             out.update(
                 rms_mm=registration_rms(result.transform, X_true, points) * 1e3,
                 floor_mm=u.floor_rms_m * 1e3,
+                cad_floor_mm=u.cad_floor_rms_m * 1e3,
+                total_floor_mm=u.total_floor_rms_m * 1e3,
                 residual_mm=u.residual_rms_m * 1e3,
                 condition=u.condition_number,
                 trusted=u.trusted,
@@ -169,6 +171,7 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
     from models.cad import CadConfig, cad_model
     from models.scenarios import X_CR
     from systems.estimation.errors import RegistrationError
+    from systems.estimation.point_to_plane import CadError
     from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
@@ -177,15 +180,22 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
     X_true = X_CR(scenario)
     rows = []
     for deviation in DEVIATIONS_MM:
-        cad = cad_model(mesh, CadConfig(deviation_m=deviation * 1e-3), seed)
+        config = CadConfig(deviation_m=deviation * 1e-3)
+        cad = cad_model(mesh, config, seed)
         surface = SurfaceModel(cad)
         # The deviating model's own floor, here where the organ and the
         # model are already made (and in the workers).
         floor = _cad_error_floor(scenario, mesh, surface) if deviation else None
+        # What a user would state of such a model: its RMS error along the
+        # normals over the organ, and the wavelengths of that error.
+        stated = None
+        if deviation:
+            d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
+            stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
         for method in ("robust", "cmu") if deviation == 0 else ("robust",):
             row = _row(name, noise, seed, records, X_true, method, deviation)
             try:
-                rows.append(row(register(surface, records, method=method)))
+                rows.append(row(register(surface, records, method=method, cad_error=stated)))
             except RegistrationError as err:
                 rows.append(row(None, str(err)))
             rows[-1]["model_floor_mm"] = floor
@@ -210,8 +220,8 @@ def summarize(rows):
     lines = [
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
         "| max | median RMS/floor | 90th pct RMS/floor | untrusted | failed "
-        "| CAD-error floor, median (mm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| CAD-error floor, median (mm) | predicted CAD floor, median (mm) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -223,22 +233,22 @@ def summarize(rows):
         if not ok:
             lines.append(
                 f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - "
-                f"| {len(rs)} | - |"
+                f"| {len(rs)} | - | - |"
             )
             continue
         rms = np.array([r["rms_mm"] for r in ok])
-        ratio = rms / np.array([r["floor_mm"] for r in ok])
+        ratio = rms / np.array([r.get("total_floor_mm") or r["floor_mm"] for r in ok])
         lines.append(
             f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {len(rs)} | {np.median(rms):.2f} "
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
             f"| {np.percentile(ratio, 90):.2f} | {sum(not r['trusted'] for r in ok)} "
-            f"| {len(rs) - len(ok)} | {_model_floor(ok)} |"
+            f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'cad_floor_mm')} |"
         )
     return "\n".join(lines)
 
 
-def _model_floor(rows):
-    values = [r["model_floor_mm"] for r in rows if r.get("model_floor_mm") is not None]
+def _model_floor(rows, key="model_floor_mm"):
+    values = [r[key] for r in rows if r.get(key)]
     return f"{np.median(values):.2f}" if values else "-"
 
 
@@ -246,7 +256,7 @@ def _read_rows(path):
     """The runs of an earlier benchmark's CSV, numbers as numbers."""
     counts = {"seed", "probes", "usable", "rejected"}
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
-    numeric |= {"model_floor_mm"}
+    numeric |= {"model_floor_mm", "cad_floor_mm", "total_floor_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
@@ -375,10 +385,13 @@ def _write(out, rows, header):
 
 
 FLOOR_NOTE = (
-    "RMS/floor: against the predicted floor of the touches' noise. CAD-error floor: the "
-    "true surface under the ROI (no noise, no probe) registered to the deviating CAD model "
-    "from the true pose (model_error_floor): what the model's error alone costs a rigid "
-    "registration there."
+    "RMS/floor: against the predicted floor, of the touches' noise and, with a deviating CAD "
+    "model, of its stated error (each such registration is told the model's RMS error along "
+    "its normals over the organ and the wavelengths of the deviation: CadError). CAD-error "
+    "floor: the true surface under the ROI (no noise, no probe) registered to the deviating "
+    "CAD model from the true pose (model_error_floor): what the model's error alone costs a "
+    "rigid registration there. Predicted CAD floor: what the stated error predicts, before "
+    "any registration knows the deviation."
 )
 
 

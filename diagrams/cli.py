@@ -63,8 +63,14 @@ def _register_result_json(result, mesh_path, probes_path):
 def _uncertainty_line(u):
     std = u.std_translation_m / MM
     rot = u.std_rotation_deg
+    floor = f"predicted floor {u.floor_rms_m / MM:.3f} mm"
+    if u.cad_floor_rms_m:
+        floor = (
+            f"predicted floor {u.total_floor_rms_m / MM:.3f} mm (noise {u.floor_rms_m / MM:.3f}, "
+            f"CAD error {u.cad_floor_rms_m / MM:.3f})"
+        )
     line = (
-        f"predicted floor {u.floor_rms_m / MM:.3f} mm (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "
+        f"{floor} (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "
         f"{std[2]:.2f} mm, rotation {rot[0]:.2f} {rot[1]:.2f} {rot[2]:.2f} deg)"
     )
     if u.trusted:
@@ -73,6 +79,7 @@ def _uncertainty_line(u):
 
 
 def cmd_register(args):
+    from systems.estimation.point_to_plane import CadError
     from systems.estimation.pose import pose_from_parameters
     from systems.estimation.probe_log import read_probe_log
     from systems.estimation.registration import register
@@ -98,6 +105,7 @@ def cmd_register(args):
         noise_m=noise,
         max_misalignment_deg=max_deg,
         max_misalignment_m=max_m,
+        cad_error=CadError(args.cad_error_mm * MM) if args.cad_error_mm else None,
     )
     out = _register_result_json(result, args.mesh, args.probes)
     out["wall_time_s"] = time.perf_counter() - t0
@@ -503,6 +511,14 @@ def make_parser():
         type=float,
         help="the touches' noise along the normal, mm, for the pose's uncertainty "
         "(default: estimated from the residuals)",
+    )
+    reg.add_argument(
+        "--cad-error-mm",
+        type=float,
+        default=0.0,
+        help="the CAD model's RMS error along its normals, mm, as you know it (e.g. from "
+        "the segmentation's validation): its part of the pose's uncertainty is reported "
+        "and counted in the trust flag (default 0: taken as exact)",
     )
     reg.add_argument(
         "--max-misalignment-deg",

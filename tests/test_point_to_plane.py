@@ -10,6 +10,7 @@ from conftest import paper_targets
 from systems.estimation.errors import RegistrationError
 from systems.estimation.metrics import registration_rms
 from systems.estimation.point_to_plane import (
+    CadError,
     ProbeGates,
     TrustLimits,
     gate_probes,
@@ -117,6 +118,49 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     std = np.std(params, axis=0)
     cov = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty
     np.testing.assert_allclose(std, cov.std_translation_m, rtol=0.3)
+
+
+def random_waves(points, rms, wavelength_range, rng, n_waves=64):
+    """A draw of the plane-wave field ``CadError`` assumes, of variance rms^2."""
+    direction = rng.normal(size=(n_waves, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    k = direction * (2 * np.pi / rng.uniform(*wavelength_range, size=n_waves))[:, None]
+    phase = rng.uniform(0, 2 * np.pi, size=n_waves)
+    return rms * np.sqrt(2 / n_waves) * np.cos(points @ k.T + phase).sum(axis=1)
+
+
+def test_a_stated_cad_error_predicts_what_it_costs_the_pose(phantom):
+    """The CAD model's error propagated through the fit (the sandwich
+    covariance) against 200 draws of a smooth error under the touches."""
+    rms, waves = 0.3e-3, (0.02, 0.04)
+    clean = touches(phantom, PAPER_X_CR, n=60)
+    pts = points(clean)
+    C = np.array([r.contact_point for r in clean])
+    rng = np.random.default_rng(11)
+    errors = []
+    for _ in range(200):
+        d = random_waves(C, rms, waves, rng)
+        moved = [
+            dataclasses.replace(r, contact_point=r.contact_point + di * r.normal)
+            for r, di in zip(clean, d, strict=True)
+        ]
+        result = register(phantom, moved, initial_guesses=[PAPER_X_CR], touch_bias_prior_m=None)
+        errors.append(registration_rms(result.transform, PAPER_X_CR, pts))
+    observed = np.sqrt(np.mean(np.square(errors)))
+    stated = CadError(rms, waves)
+    u = register(
+        phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=1e-5, cad_error=stated
+    ).uncertainty
+    assert u.cad_floor_rms_m == pytest.approx(observed, rel=0.3)
+    # A smooth error moves the pose more than white noise of its size.
+    white = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=rms).uncertainty
+    assert u.cad_floor_rms_m > 1.5 * white.floor_rms_m  # 0.71 against 0.33 mm
+    assert u.total_floor_rms_m == pytest.approx(np.hypot(u.floor_rms_m, u.cad_floor_rms_m))
+    # Stated large enough, it is a reason not to trust the pose.
+    u = register(phantom, clean, cad_error=CadError(3e-3, waves)).uncertainty
+    assert not u.trusted and any("CAD model's stated" in r for r in u.reasons)
+    with pytest.raises(ValueError, match="cad_error.rms_m"):
+        register(phantom, clean, cad_error=CadError(-1.0))
 
 
 def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
@@ -248,6 +292,43 @@ def test_a_turned_over_fit_is_beyond_the_misalignment_bound_and_the_true_pose_is
     # again about the identity and finds the pose.
     bounded = register(surface, records, initial_guesses=[flipped])
     assert registration_rms(bounded.transform, X_CR, points(records)) < 1e-5
+
+
+def test_other_minima_that_fit_as_well_count_in_the_floor(phantom):
+    surface = _ellipsoid()
+    X_CR = random_pose(np.random.default_rng(4), np.radians(5), 2e-3)
+    records = touches(surface, X_CR, n=40, seed=1, noise=5e-5)
+    flipped = _turn_over(X_CR)
+    # Unbounded, the upright and the turned-over fits are two minima: each
+    # is the truth in proportion to its likelihood, exp(-chi^2 / 2), and the
+    # expected squared error is the other's weight times their separation^2
+    # (about half of it: the mesh is nearly symmetric).
+    free = register(
+        surface,
+        records,
+        initial_guesses=[X_CR, flipped],
+        noise_m=5e-5,
+        max_misalignment_deg=None,
+        max_misalignment_m=None,
+    )
+    kept, _ = gate_probes(records)
+    A = np.array([t.point for t in kept])
+    minima = [refine_point_to_plane(surface, A, T0, robust=False)[:2] for T0 in (X_CR, flipped)]
+    chi2 = [np.sum(r**2) / 5e-5**2 for _, r in minima]
+    other = int(np.argmax(chi2))
+    w = np.exp(-0.5 * (chi2[other] - min(chi2)))
+    w /= 1 + w
+    separation = registration_rms(minima[0][0], minima[1][0], points(records))
+    u = free.uncertainty
+    assert 0.2 < w <= 0.5
+    assert u.ambiguity_rms_m == pytest.approx(np.sqrt(w) * separation, rel=0.05)
+    assert not u.trusted and any("other minima" in r for r in u.reasons)
+    # Bounded, the turned-over one is no candidate.
+    bounded = register(surface, records, initial_guesses=[X_CR, flipped], noise_m=5e-5)
+    assert bounded.uncertainty.ambiguity_rms_m == 0.0
+    # A well-posed registration's seeds all find its one minimum.
+    u = register(phantom, touches(phantom, PAPER_X_CR, n=60, noise=1e-4), noise_m=1e-4).uncertainty
+    assert u.ambiguity_rms_m < 0.1 * u.floor_rms_m
 
 
 def test_no_pose_within_the_bound_is_an_error_that_says_what_to_do(phantom):

@@ -27,7 +27,7 @@ Frames: R the robot (tool) frame, where the map lives and probes are aimed;
 C the CAD frame; the registration estimates X_CR.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from systems.estimation.aiming import aim_for_contact
 from systems.estimation.constants import DEFORMATIONS, STRATEGY_NAMES
 from systems.estimation.gp import StiffnessGP
 from systems.estimation.planner import ProbePlanner
+from systems.estimation.point_to_plane import CadError
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
     REGISTRATION_METHODS,
@@ -74,6 +75,12 @@ class EstimatorConfig:
     # The CMU's depth model: affine, d = (F - b) / c, or the paper's linear,
     # d = F / c (see systems.estimation.registration.cmu_register).
     deformation: str = "affine"
+    # What the user states of the CAD model's accuracy: its RMS error along
+    # the normals, m (0: taken as exact), and the wavelengths of that error,
+    # m. Its part of the pose's uncertainty is reported and counted in the
+    # trust flag (systems.estimation.point_to_plane.CadError).
+    cad_error_rms_m: float = 0.0
+    cad_error_wavelength_range_m: list[float] = field(default_factory=lambda: [0.02, 0.04])
     # After a probe the strategy no longer proposes points within this of
     # where it was aimed to touch (usable probe; failed probe), m.
     tried_radius_m: float = 1e-3
@@ -102,6 +109,14 @@ class EstimatorConfig:
             f"{self.deformation!r} is not one of {', '.join(DEFORMATIONS)}",
         )
         require(self.grid_n >= 2, "grid_n", f"{self.grid_n} must be at least 2")
+        require(self.cad_error_rms_m >= 0, "cad_error_rms_m", "must not be negative (m)")
+        lo, hi = (list(self.cad_error_wavelength_range_m) + [0, 0])[:2]
+        require(
+            len(self.cad_error_wavelength_range_m) == 2 and 0 < lo <= hi,
+            "cad_error_wavelength_range_m",
+            f"{self.cad_error_wavelength_range_m} must be [shortest, longest] with "
+            "0 < shortest <= longest (m)",
+        )
         require(self.gp_length_scale_m > 0, "gp_length_scale_m", "must be positive (m)")
         require(self.gp_sigma_f > 0, "gp_sigma_f", "must be positive")
         require(self.gp_alpha > 0, "gp_alpha", "must be positive")
@@ -113,6 +128,12 @@ class EstimatorConfig:
             "the tried radii must not be negative (m)",
         )
         return self
+
+    def cad_error(self):
+        """The stated CAD error as a ``CadError``, or None (0: exact)."""
+        if not self.cad_error_rms_m:
+            return None
+        return CadError(self.cad_error_rms_m, tuple(self.cad_error_wavelength_range_m))
 
 
 def is_usable(record):
@@ -255,6 +276,7 @@ class PalpationLoop:
                 method=c.registration,
                 initial_guesses=seeds,
                 deformation=c.deformation,
+                cad_error=c.cad_error(),
             )
             self.registration_error = None
         except RegistrationError as err:

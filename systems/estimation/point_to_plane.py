@@ -258,6 +258,49 @@ def _gate_neighbours(touches, rejected, gates):
 
 
 @dataclass
+class CadError:
+    """What the registration is told of its CAD model's own error.
+
+    A preoperative model differs from the organ by a smooth error along its
+    normals (segmentation, deformation since the scan). The touches cannot
+    show the part of it a rigid motion absorbs, which is what moves the
+    pose: only a statement of the model's accuracy can. The error is taken
+    as a random field of plane waves along the normals, as ``models.cad``
+    makes it: between two touches h apart, a covariance of rms^2 times the
+    mean over wavelengths of sin(k h) / (k h), k = 2 pi / wavelength (a
+    plane wave of random direction in 3D).
+
+    Attributes:
+        rms_m: The model's RMS error along its normals over the organ, m.
+        wavelength_range_m: (shortest, longest) wavelength of its waves, m.
+    """
+
+    rms_m: float
+    wavelength_range_m: tuple = (0.02, 0.04)
+
+    def validate(self, label="cad_error"):
+        if not (np.isfinite(self.rms_m) and self.rms_m >= 0):
+            raise ValueError(f"{label}.rms_m: {self.rms_m} must be a length >= 0 (m)")
+        lo, hi = (list(self.wavelength_range_m) + [0, 0])[:2]
+        if len(self.wavelength_range_m) != 2 or not 0 < lo <= hi:
+            raise ValueError(
+                f"{label}.wavelength_range_m: {self.wavelength_range_m} must be "
+                "[shortest, longest] with 0 < shortest <= longest (m)"
+            )
+        return self
+
+    def covariance(self, points):
+        """(k, k) covariance of the error at ``points`` (any one rigid frame), m^2."""
+        P = np.asarray(points, dtype=float).reshape(-1, 3)
+        h = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+        wavelengths = np.linspace(*self.wavelength_range_m, 16)
+        k = 2 * np.pi / wavelengths
+        # np.sinc(x) = sin(pi x) / (pi x).
+        kernel = np.mean(np.sinc(k[:, None, None] * h[None] / np.pi), axis=0)
+        return self.rms_m**2 * kernel
+
+
+@dataclass
 class PoseUncertainty:
     """How well a registration is known, from the information of its touches.
 
@@ -283,6 +326,13 @@ class PoseUncertainty:
             its standard deviation; NaN when it was not modelled. The
             covariance is the pose's marginal, with the bias's uncertainty
             in it.
+        cad_floor_rms_m: The RMS displacement of the probed points that the
+            CAD model's stated error (``CadError``) alone predicts, m (0
+            when none is stated). The covariance holds both parts; the
+            floor above is the touches' noise alone.
+        ambiguity_rms_m: How far the multi-start's other minima that fit
+            about as well lie from the chosen one (``ambiguity``), m: what
+            the covariance at one minimum cannot show.
     """
 
     covariance: np.ndarray
@@ -295,6 +345,15 @@ class PoseUncertainty:
     reasons: list
     touch_bias_m: float = float("nan")
     touch_bias_std_m: float = float("nan")
+    cad_floor_rms_m: float = 0.0
+    ambiguity_rms_m: float = 0.0
+
+    @property
+    def total_floor_rms_m(self):
+        """The expected registration RMS: the noise's floor, the CAD model's
+        stated error's and the other minima's, in quadrature, m."""
+        parts = (self.floor_rms_m, self.cad_floor_rms_m, self.ambiguity_rms_m)
+        return float(np.sqrt(np.sum(np.square(parts))))
 
     @property
     def std_rotation_deg(self):
@@ -316,6 +375,9 @@ class PoseUncertainty:
             "residual_correlation": self.residual_correlation,
             "touch_bias_mm_per_efold": self.touch_bias_m * 1e3,
             "touch_bias_std_mm_per_efold": self.touch_bias_std_m * 1e3,
+            "cad_floor_rms_mm": self.cad_floor_rms_m * 1e3,
+            "ambiguity_rms_mm": self.ambiguity_rms_m * 1e3,
+            "total_floor_rms_mm": self.total_floor_rms_m * 1e3,
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -367,6 +429,8 @@ def pose_uncertainty(
     z=None,
     beta=0.0,
     bias_prior_m=None,
+    cad_error=None,
+    solutions=None,
 ):
     """The ``PoseUncertainty`` of X_CR = T from touches at ``touch_points`` (R).
 
@@ -381,6 +445,13 @@ def pose_uncertainty(
         limits: ``TrustLimits``.
         z, beta, bias_prior_m: The touch bias estimated with the pose
             (``refine_point_to_plane``); None: none.
+        cad_error: A ``CadError``: the CAD model's stated error, propagated
+            through the least-squares solution, (J^T J)^-1 J^T K J (J^T J)^-1
+            with K its covariance between the touches (the sandwich form of
+            a fit whose errors correlate); None: the model taken as exact.
+        solutions: The multi-start's minima [(T, beta)], the chosen one
+            first (``register_touches``), for ``ambiguity``; None: not
+            counted.
     """
     limits = limits or TrustLimits()
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
@@ -401,20 +472,25 @@ def pose_uncertainty(
     information = J.T @ J
     if with_bias and bias_prior_m:
         information[6, 6] += (sigma / bias_prior_m) ** 2
-    full = sigma**2 * np.linalg.pinv(information)
+    inverse = np.linalg.pinv(information)
+    full = sigma**2 * inverse
     covariance = full[:6, :6]
     P = transform_points(T, A if points is None else np.asarray(points, float).reshape(-1, 3))
-    # A point p moves by w x (p - center) + v: its variance is the trace of
-    # A_p Cov A_p^T with A_p = [-[p - center]x, I].
-    d = P - center
-    Cr, Ct, Crt = covariance[:3, :3], covariance[3:, 3:], covariance[:3, 3:]
-    trace_rot = np.einsum("ij,ij->i", d, d) * np.trace(Cr) - np.einsum("ij,jk,ik->i", d, Cr, d)
-    # The cross term, twice trace(-[d]x Crt) = 2 a . d, with a the vector of
-    # Crt's antisymmetric part.
-    a = np.array([Crt[2, 1] - Crt[1, 2], Crt[0, 2] - Crt[2, 0], Crt[1, 0] - Crt[0, 1]])
-    cross = 2 * (d @ a)
-    variance = trace_rot + np.trace(Ct) + cross
-    floor = float(np.sqrt(max(np.mean(variance), 0.0)))
+    floor = _rms_displacement(covariance, P - center)
+    cad_floor = 0.0
+    if cad_error is not None:
+        G = inverse @ J.T
+        cad_covariance = (G @ cad_error.validate().covariance(A) @ G.T)[:6, :6]
+        cad_floor = _rms_displacement(cad_covariance, P - center)
+        covariance = covariance + cad_covariance
+    spread = 0.0
+    if solutions:
+        P_R = A if points is None else np.asarray(points, float).reshape(-1, 3)
+        bias = z if with_bias else None
+        spread = ambiguity(
+            surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, 0.25 * floor
+        )
+    total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if correlation > limits.max_residual_correlation and scale > limits.min_residual_m:
@@ -423,9 +499,20 @@ def pose_uncertainty(
             f"{limits.max_residual_correlation:g}): the CAD model and the organ differ "
             "smoothly, or the touches share a bias"
         )
-    if floor > limits.max_floor_rms_m:
+    if total > limits.max_floor_rms_m:
+        parts = []
+        if cad_floor:
+            parts.append(
+                f"the CAD model's stated {cad_error.rms_m * 1e3:.2f} mm RMS error "
+                f"{cad_floor * 1e3:.2f} mm"
+            )
+        if spread:
+            parts.append(f"other minima that fit about as well {spread * 1e3:.2f} mm")
+        part = ""
+        if parts:
+            part = f" (the touches' noise {floor * 1e3:.2f} mm, " + ", ".join(parts) + ")"
         reasons.append(
-            f"predicted floor {floor * 1e3:.2f} mm above {limits.max_floor_rms_m * 1e3:g} mm"
+            f"predicted floor {total * 1e3:.2f} mm{part} above {limits.max_floor_rms_m * 1e3:g} mm"
         )
     if condition > limits.max_condition_number:
         reasons.append(
@@ -448,7 +535,73 @@ def pose_uncertainty(
         reasons=reasons,
         touch_bias_m=float(beta) if with_bias else float("nan"),
         touch_bias_std_m=float(np.sqrt(full[6, 6])) if with_bias else float("nan"),
+        cad_floor_rms_m=cad_floor,
+        ambiguity_rms_m=spread,
     )
+
+
+def _rms_displacement(covariance, d):
+    """The RMS displacement over points d (from the centre) that a 6x6 pose
+    covariance predicts: a point p moves by w x (p - center) + v, its
+    variance is the trace of A_p Cov A_p^T with A_p = [-[p - center]x, I]."""
+    Cr, Ct, Crt = covariance[:3, :3], covariance[3:, 3:], covariance[:3, 3:]
+    trace_rot = np.einsum("ij,ij->i", d, d) * np.trace(Cr) - np.einsum("ij,jk,ik->i", d, Cr, d)
+    # The cross term, twice trace(-[d]x Crt) = 2 a . d, with a the vector of
+    # Crt's antisymmetric part.
+    a = np.array([Crt[2, 1] - Crt[1, 2], Crt[0, 2] - Crt[2, 0], Crt[1, 0] - Crt[0, 1]])
+    variance = trace_rot + np.trace(Ct) + 2 * (d @ a)
+    return float(np.sqrt(max(np.mean(variance), 0.0)))
+
+
+def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
+    """How far from the chosen pose the other local minima that fit about as
+    well lie: the RMS over ``points`` of sum_k w_k d_k^2, m.
+
+    The covariance describes the minimum the multi-start chose; a noise draw
+    on a barely observed organ leaves other minima nearly as low (seen on a
+    15 mm curvature radius at the paper's noise: two minima 2.5 mm apart,
+    their chi^2 1.7 apart, a barrier of 21 between). Each distinct minimum
+    k of the seeds is weighted by its likelihood against the chosen one,
+    w_k ~ exp(-delta chi^2_k / 2) (a mixture of the minima, each a point),
+    and d_k is its RMS displacement of the probed points from the chosen
+    pose: the expected squared error if the truth lay at any of them.
+
+    Args:
+        A: (k, 3) the touches the chi^2 is counted over (the inliers), R, m.
+        solutions: [(T, beta)] of the other seeds (``register_touches``).
+        best: (T, beta) chosen (as refined, before the polish).
+        points: (n, 3) probed points in R, m.
+        sigma: The touches' noise along the normal, m.
+        z, bias_prior_m: The touch bias term (None: none).
+        same_m: Minima closer than this (RMS over the points) are one, m
+            (``pose_uncertainty``: a quarter of the floor).
+    """
+    zz = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
+    lam = 1.0 / bias_prior_m**2 if (z is not None and bias_prior_m) else 0.0
+
+    def chi2(T, b):
+        e = point_to_plane_residuals(surface, A, T)[2] - b * zz
+        return float(np.sum(e**2)) / sigma**2 + lam * b**2
+
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    T0 = np.asarray(best[0], dtype=float)
+    base = chi2(*best)
+    kept = [T0]
+    weights, distances = [1.0], [0.0]
+    for T, b in solutions:
+        T = np.asarray(T, dtype=float)
+        d = np.sqrt(np.mean(np.sum((transform_points(T, P) - transform_points(T0, P)) ** 2, 1)))
+        near = [
+            np.sqrt(np.mean(np.sum((transform_points(T, P) - transform_points(K, P)) ** 2, 1)))
+            for K in kept
+        ]
+        if min(near) < max(same_m, 1e-6):
+            continue  # the same minimum, found again
+        kept.append(T)
+        weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
+        distances.append(float(d))
+    w = np.array(weights) / np.sum(weights)
+    return float(np.sqrt(np.sum(w * np.square(distances))))
 
 
 def neighbour_correlation(points, residuals, k=3, radius=8e-3):
@@ -709,4 +862,13 @@ def register_touches(
         "beta": beta if z is not None else 0.0,
         "z": z,
         "admissible": bool(admissible[k]),
+        # Every seed's solution before the polish, the chosen one first, for
+        # how far apart the fits that fit about as well lie (``ambiguity``):
+        # (T, beta) where admissible.
+        "solutions": [(results[k][0], results[k][4])]
+        + [
+            (T_, b_)
+            for i, ((T_, _, _, _, b_), ok_) in enumerate(zip(results, admissible, strict=True))
+            if ok_ and i != k
+        ],
     }

@@ -576,6 +576,7 @@ def register(
     touch_bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
     max_misalignment_deg=DEFAULT_MAX_MISALIGNMENT_DEG,
     max_misalignment_m=DEFAULT_MAX_MISALIGNMENT_M,
+    cad_error=None,
 ):
     """Register probed points to a CAD surface, with the pose's uncertainty.
 
@@ -604,6 +605,10 @@ def register(
             ``point_to_plane.MisalignmentBound``); when no seed's solution
             is, it tries the default seeds about the guess, then raises.
             None: no bound on that part.
+        cad_error: ``point_to_plane.CadError``, the CAD model's stated
+            accuracy: its part of the pose's uncertainty is reported
+            (``cad_floor_rms_m``) and counted in the trust flag; None: the
+            model taken as exact.
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
@@ -635,7 +640,7 @@ def register(
         touches = np.array([s.contact_point for s in result.sets])
         points = np.vstack([s.points for s in result.sets])
         result.uncertainty = p2p.pose_uncertainty(
-            surface, touches, result.transform, points, noise_m, limits
+            surface, touches, result.transform, points, noise_m, limits, cad_error=cad_error
         )
         return result
     _check_records(records)
@@ -704,7 +709,17 @@ def register(
     points = np.vstack([s.points for s in sets])
     z = None if fit["z"] is None else fit["z"][inliers]
     uncertainty = p2p.pose_uncertainty(
-        surface, A_in, T, points, noise_m, limits, z, fit["beta"], touch_bias_prior_m
+        surface,
+        A_in,
+        T,
+        points,
+        noise_m,
+        limits,
+        z,
+        fit["beta"],
+        touch_bias_prior_m,
+        cad_error,
+        fit["solutions"],
     )
     residuals = fit["residuals"][inliers]
     return RegistrationResult(
@@ -730,6 +745,8 @@ def registration_note(result):
     if u is None:
         return f"residual {result.rms * 1e3:.2f} mm"
     note = f"residual {u.residual_rms_m * 1e3:.2f}, floor {u.floor_rms_m * 1e3:.2f} mm"
+    if u.cad_floor_rms_m:
+        note += f" (with the CAD error {u.total_floor_rms_m * 1e3:.2f} mm)"
     if np.isfinite(u.touch_bias_m):
         note += f", touch bias {u.touch_bias_m * 1e3:+.2f} mm/e-fold"
     return note + ("" if u.trusted else ", UNTRUSTED")
