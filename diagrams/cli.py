@@ -64,10 +64,10 @@ def _uncertainty_line(u):
     std = u.std_translation_m / MM
     rot = u.std_rotation_deg
     floor = f"predicted floor {u.floor_rms_m / MM:.3f} mm"
-    if u.cad_floor_rms_m:
+    if u.cad_floor_rms_m or u.ambiguity_rms_m:
         floor = (
             f"predicted floor {u.total_floor_rms_m / MM:.3f} mm (noise {u.floor_rms_m / MM:.3f}, "
-            f"CAD error {u.cad_floor_rms_m / MM:.3f})"
+            f"CAD error {u.cad_floor_rms_m / MM:.3f}, other minima {u.ambiguity_rms_m / MM:.3f})"
         )
     line = (
         f"{floor} (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "

@@ -16,7 +16,7 @@ def result_columns(checkpoints, iou_target):
     return (
         ["task_id", "kind", "target", "fidelity", "strategy", "seed", "probes", "deformation"]
         + ["status", "error", "probes_ok", "registration_rms_mm", "registration_residual_mm"]
-        + ["registration_floor_mm", "registration_trusted"]
+        + ["registration_floor_mm", "registration_total_floor_mm", "registration_trusted"]
         + ["map_rmse_N_per_m", "map_iou", "map_f1"]
         + at
         + [f"probes_to_iou_{iou_target:g}", "iou_curve", "rmse_curve"]

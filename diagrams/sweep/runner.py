@@ -65,6 +65,9 @@ def _run_scenario(task, out, checkpoints, iou_target):
         "registration_rms_mm": summary["registration_rms_mm"],
         "registration_residual_mm": summary["registration_residual_mm"],
         "registration_floor_mm": (summary["registration_uncertainty"] or {}).get("floor_rms_mm"),
+        "registration_total_floor_mm": (summary["registration_uncertainty"] or {}).get(
+            "total_floor_rms_mm"
+        ),
         "registration_trusted": (summary["registration_uncertainty"] or {}).get("trusted"),
         "map_rmse_N_per_m": m["rmse_N_per_m"],
         "map_iou": m["iou"],

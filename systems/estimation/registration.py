@@ -745,8 +745,8 @@ def registration_note(result):
     if u is None:
         return f"residual {result.rms * 1e3:.2f} mm"
     note = f"residual {u.residual_rms_m * 1e3:.2f}, floor {u.floor_rms_m * 1e3:.2f} mm"
-    if u.cad_floor_rms_m:
-        note += f" (with the CAD error {u.total_floor_rms_m * 1e3:.2f} mm)"
+    if u.cad_floor_rms_m or u.ambiguity_rms_m:
+        note += f" ({u.total_floor_rms_m * 1e3:.2f} with the CAD error and other minima)"
     if np.isfinite(u.touch_bias_m):
         note += f", touch bias {u.touch_bias_m * 1e3:+.2f} mm/e-fold"
     return note + ("" if u.trusted else ", UNTRUSTED")
