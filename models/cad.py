@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from systems.estimation.errors import check_wavelength_range
+
 
 @dataclass
 class CadConfig:
@@ -37,12 +39,7 @@ class CadConfig:
     def validate(self, label="cad"):
         if not self.deviation_m >= 0:
             raise ValueError(f"{label}.deviation_m: {self.deviation_m} must not be negative (m)")
-        lo, hi = (list(self.wavelength_range_m) + [0, 0])[:2]
-        if len(self.wavelength_range_m) != 2 or not 0 < lo <= hi:
-            raise ValueError(
-                f"{label}.wavelength_range_m: {self.wavelength_range_m} must be "
-                "[shortest, longest] with 0 < shortest <= longest (m)"
-            )
+        check_wavelength_range(self.wavelength_range_m, f"{label}.wavelength_range_m")
         if self.n_waves < 1:
             raise ValueError(f"{label}.n_waves: must be at least 1")
         if not -0.5 < self.scale_error < 0.5:

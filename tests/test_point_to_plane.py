@@ -15,6 +15,7 @@ from systems.estimation.point_to_plane import (
     TrustLimits,
     gate_probes,
     refine_point_to_plane,
+    register_touches,
 )
 from systems.estimation.pose import transform_points
 from systems.estimation.registration import register, registration_note
@@ -329,6 +330,39 @@ def test_other_minima_that_fit_as_well_count_in_the_floor(phantom):
     # A well-posed registration's seeds all find its one minimum.
     u = register(phantom, touches(phantom, PAPER_X_CR, n=60, noise=1e-4), noise_m=1e-4).uncertainty
     assert u.ambiguity_rms_m < 0.1 * u.floor_rms_m
+
+
+def _corrugated(wavelength=2.5e-3, amplitude=0.2e-3, radius=0.03, half=0.03, n=241):
+    """A dome with ridges across x: a shift by one wavelength is a local minimum."""
+    x = np.linspace(-half, half, n)
+    X, Y = np.meshgrid(x, x)
+    Z = -(X**2 + Y**2) / (2 * radius) + amplitude * np.cos(2 * np.pi * X / wavelength)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = (
+        idx[:-1, :-1].ravel(),
+        idx[1:, :-1].ravel(),
+        idx[1:, 1:].ravel(),
+        idx[:-1, 1:].ravel(),
+    )
+    faces = np.r_[np.c_[a, c, b], np.c_[a, d, c]]  # normals up
+    return SurfaceModel(
+        trimesh.Trimesh(np.c_[X.ravel(), Y.ravel(), Z.ravel()], faces, process=False)
+    )
+
+
+def test_local_restarts_hop_to_the_lower_minimum_next_door():
+    surface = _corrugated()
+    X_CR = np.eye(4)
+    targets = paper_targets(roi_over_apex(X_CR, 0.012), 80, 0)
+    records = simulate_probes(surface, X_CR, targets, 500.0, probe_radius=0.5e-3)
+    kept, _ = gate_probes([r for r in records if r.status == "ok"])
+    seed = np.eye(4)
+    seed[0, 3] = 2.5e-3  # one ridge over
+    P = points(records)
+    stuck = register_touches(surface, kept, [seed], bias_prior_m=None)
+    assert registration_rms(stuck["transform"], X_CR, P) > 2e-3
+    hopped = register_touches(surface, kept, [seed], bias_prior_m=None, restarts=3)
+    assert registration_rms(hopped["transform"], X_CR, P) < 1e-5
 
 
 def test_no_pose_within_the_bound_is_an_error_that_says_what_to_do(phantom):

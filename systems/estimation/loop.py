@@ -33,6 +33,7 @@ import numpy as np
 
 from systems.estimation.aiming import aim_for_contact
 from systems.estimation.constants import DEFORMATIONS, STRATEGY_NAMES
+from systems.estimation.errors import check_wavelength_range
 from systems.estimation.gp import StiffnessGP
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.point_to_plane import CadError
@@ -110,12 +111,8 @@ class EstimatorConfig:
         )
         require(self.grid_n >= 2, "grid_n", f"{self.grid_n} must be at least 2")
         require(self.cad_error_rms_m >= 0, "cad_error_rms_m", "must not be negative (m)")
-        lo, hi = (list(self.cad_error_wavelength_range_m) + [0, 0])[:2]
-        require(
-            len(self.cad_error_wavelength_range_m) == 2 and 0 < lo <= hi,
-            "cad_error_wavelength_range_m",
-            f"{self.cad_error_wavelength_range_m} must be [shortest, longest] with "
-            "0 < shortest <= longest (m)",
+        check_wavelength_range(
+            self.cad_error_wavelength_range_m, f"{label}.cad_error_wavelength_range_m"
         )
         require(self.gp_length_scale_m > 0, "gp_length_scale_m", "must be positive (m)")
         require(self.gp_sigma_f > 0, "gp_sigma_f", "must be positive")

@@ -47,10 +47,14 @@ from systems.estimation.constants import (
     DEFAULT_TOUCH_BIAS_PRIOR_M,
     TOUCH_BIAS_MIN_SPREAD,
 )
-from systems.estimation.errors import RegistrationError
+from systems.estimation.errors import RegistrationError, check_wavelength_range
 from systems.estimation.pose import rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
-from systems.estimation.registration import _first_nonfinite, observability
+from systems.estimation.registration import (
+    _first_nonfinite,
+    default_initial_guesses,
+    observability,
+)
 from systems.estimation.stiffness import fit_probe_stiffness
 
 # Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
@@ -58,6 +62,12 @@ from systems.estimation.stiffness import fit_probe_stiffness
 _CAUCHY_K = 2.385
 # The robust scale is re-estimated over this many first iterations, then held.
 _SCALE_ITERATIONS = 10
+# The local restarts about the multi-start's choice: turns (deg) and shifts (m)
+# of the default seeds' pattern. Chosen on four runs of the registration
+# benchmark (ellipsoid_r15, seeds 32, 33, 45, 46): 3 deg and 1.5 mm found the
+# lower minima that 1.5 deg missed and 6 deg overshot.
+RESTART_ANGLE_DEG = 3.0
+RESTART_SHIFT_M = 1.5e-3
 # The median absolute deviation of a normal sample is 0.6745 sigma.
 _MAD_TO_SIGMA = 1.4826
 
@@ -281,12 +291,7 @@ class CadError:
     def validate(self, label="cad_error"):
         if not (np.isfinite(self.rms_m) and self.rms_m >= 0):
             raise ValueError(f"{label}.rms_m: {self.rms_m} must be a length >= 0 (m)")
-        lo, hi = (list(self.wavelength_range_m) + [0, 0])[:2]
-        if len(self.wavelength_range_m) != 2 or not 0 < lo <= hi:
-            raise ValueError(
-                f"{label}.wavelength_range_m: {self.wavelength_range_m} must be "
-                "[shortest, longest] with 0 < shortest <= longest (m)"
-            )
+        check_wavelength_range(self.wavelength_range_m, f"{label}.wavelength_range_m")
         return self
 
     def covariance(self, points):
@@ -781,10 +786,15 @@ def register_touches(
     bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M,
     bias_min_spread=TOUCH_BIAS_MIN_SPREAD,
     bound=None,
+    restarts=0,
 ):
     """Multi-start robust point-to-plane registration of ``Touch``es.
 
     Args:
+        restarts: Rounds of local restarts about the chosen solution (the
+            default seeds' pattern, ``RESTART_ANGLE_DEG`` and
+            ``RESTART_SHIFT_M`` wide), each kept if it finds a lower cost;
+            they stop at the first round that does not.
         bound: A ``MisalignmentBound``: the seeds whose solution lies beyond
             it are not chosen (their cost is reported as inf); None: any.
         bias_prior_m: The prior standard deviation of the touch bias beta
@@ -818,19 +828,38 @@ def register_touches(
     if z is not None and np.std(z) < bias_min_spread:
         z = None
     bias = {"z": z, "bias_prior_m": bias_prior_m}
-    results = []
-    for T0 in initial_guesses:
-        T0 = np.asarray(T0, dtype=float)
-        results.append(refine_point_to_plane(surface, A, T0, None, max_iterations, **bias))
-    # One scale for every seed's cost: the smallest robust scale among them.
-    scale = min(_robust_scale(r, 1e-5) for _, r, _, _, _ in results)
-    costs = np.array([robust_cost(r, scale) for _, r, _, _, _ in results])
-    admissible = np.ones(len(results), dtype=bool)
-    if bound is not None:
-        admissible = np.array([bound.admits(T, A) for T, _, _, _, _ in results])
-    if admissible.any():
-        costs[~admissible] = np.inf
-    k = int(np.argmin(costs))
+
+    def refine_all(seeds):
+        return [
+            refine_point_to_plane(surface, A, np.asarray(T0, float), None, max_iterations, **bias)
+            for T0 in seeds
+        ]
+
+    def choose(results):
+        # One scale for every seed's cost: the smallest robust scale among them.
+        scale = min(_robust_scale(r, 1e-5) for _, r, _, _, _ in results)
+        costs = np.array([robust_cost(r, scale) for _, r, _, _, _ in results])
+        admissible = np.ones(len(results), dtype=bool)
+        if bound is not None:
+            admissible = np.array([bound.admits(T, A) for T, _, _, _, _ in results])
+        if admissible.any():
+            costs[~admissible] = np.inf
+        return int(np.argmin(costs)), costs, admissible
+
+    results = refine_all(initial_guesses)
+    k, costs, admissible = choose(results)
+    for _ in range(restarts):
+        # Basin hopping: the valley of a barely observed pose holds minima a
+        # few degrees apart that the wide seeds step over (noise-free, on a
+        # 15 mm curvature radius: the chosen one 1.26 mm off, one 3 degrees
+        # away 0.05 mm).
+        local = default_initial_guesses(
+            results[k][0], A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M
+        )[1:]
+        results += refine_all(local)
+        previous, (k, costs, admissible) = k, choose(results)
+        if k == previous:
+            break
     T, r, it, ok, beta = results[k]
     s = _robust_scale(r, 1e-5)
     inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)

@@ -654,8 +654,16 @@ def register(
     A = np.array([t.point for t in touches])
     initial_guesses = _seeds(initial_guesses, initial_guess, A)
     bound = _bound(initial_guess, max_misalignment_deg, max_misalignment_m)
+    # A full multi-start also hops to the lower minima about its choice; a
+    # single seed (the tracked pose between full registrations) does not.
+    restarts = 3 if len(initial_guesses) > 1 else 0
     fit = p2p.register_touches(
-        surface, touches, initial_guesses, bias_prior_m=touch_bias_prior_m, bound=bound
+        surface,
+        touches,
+        initial_guesses,
+        bias_prior_m=touch_bias_prior_m,
+        bound=bound,
+        restarts=restarts,
     )
     if not fit["admissible"]:
         # The seeds given (a tracked pose that walked off) found nothing
@@ -667,6 +675,7 @@ def register(
             default_initial_guesses(center, A),
             bias_prior_m=touch_bias_prior_m,
             bound=bound,
+            restarts=3,
         )
         if not fit["admissible"]:
             raise RegistrationError(
