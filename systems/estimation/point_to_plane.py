@@ -493,7 +493,7 @@ def pose_uncertainty(
         P_R = A if points is None else np.asarray(points, float).reshape(-1, 3)
         bias = z if with_bias else None
         spread = ambiguity(
-            surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, 0.25 * floor
+            surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, floor
         )
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
@@ -579,7 +579,8 @@ def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=N
         sigma: The touches' noise along the normal, m.
         z, bias_prior_m: The touch bias term (None: none).
         same_m: Minima closer than this (RMS over the points) are one, m
-            (``pose_uncertainty``: a quarter of the floor).
+            (``pose_uncertainty``: the floor; a minimum nearer adds less
+            than the floor itself).
     """
     zz = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
     lam = 1.0 / bias_prior_m**2 if (z is not None and bias_prior_m) else 0.0
