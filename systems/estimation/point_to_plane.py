@@ -48,7 +48,8 @@ from systems.estimation.constants import (
     TOUCH_BIAS_MIN_SPREAD,
 )
 from systems.estimation.errors import RegistrationError, check_wavelength_range
-from systems.estimation.pose import rotation_exp, transform_points
+from systems.estimation.metrics import registration_rms
+from systems.estimation.pose import rotation_angle, rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
     _first_nonfinite,
@@ -149,11 +150,9 @@ class MisalignmentBound:
     def offset(self, T, points):
         """(rotation from the center, deg; the centroid's shift, m) of pose T."""
         C = np.eye(4) if self.center is None else np.asarray(self.center, dtype=float)
-        R = C[:3, :3].T @ np.asarray(T, dtype=float)[:3, :3]
-        angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+        angle = np.degrees(rotation_angle(C[:3, :3].T @ np.asarray(T, dtype=float)[:3, :3]))
         centroid = np.asarray(points, dtype=float).mean(axis=0)[None]
-        shift = np.linalg.norm(transform_points(T, centroid) - transform_points(C, centroid))
-        return float(angle), float(shift)
+        return float(angle), registration_rms(T, C, centroid)
 
     def admits(self, T, points):
         angle, shift = self.offset(T, points)
@@ -480,7 +479,8 @@ def pose_uncertainty(
     inverse = np.linalg.pinv(information)
     full = sigma**2 * inverse
     covariance = full[:6, :6]
-    P = transform_points(T, A if points is None else np.asarray(points, float).reshape(-1, 3))
+    P_R = A if points is None else np.asarray(points, float).reshape(-1, 3)
+    P = transform_points(T, P_R)
     floor = _rms_displacement(covariance, P - center)
     cad_floor = 0.0
     if cad_error is not None:
@@ -490,7 +490,6 @@ def pose_uncertainty(
         covariance = covariance + cad_covariance
     spread = 0.0
     if solutions:
-        P_R = A if points is None else np.asarray(points, float).reshape(-1, 3)
         bias = z if with_bias else None
         spread = ambiguity(
             surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, floor
@@ -589,23 +588,18 @@ def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=N
         e = point_to_plane_residuals(surface, A, T)[2] - b * zz
         return float(np.sum(e**2)) / sigma**2 + lam * b**2
 
-    P = np.asarray(points, dtype=float).reshape(-1, 3)
-    T0 = np.asarray(best[0], dtype=float)
     base = chi2(*best)
-    kept = [T0]
+    kept = [np.asarray(best[0], dtype=float)]
     weights, distances = [1.0], [0.0]
     for T, b in solutions:
         T = np.asarray(T, dtype=float)
-        d = np.sqrt(np.mean(np.sum((transform_points(T, P) - transform_points(T0, P)) ** 2, 1)))
-        near = [
-            np.sqrt(np.mean(np.sum((transform_points(T, P) - transform_points(K, P)) ** 2, 1)))
-            for K in kept
-        ]
+        # Its distance from each minimum kept so far, the chosen one first.
+        near = [registration_rms(T, K, points) for K in kept]
         if min(near) < max(same_m, 1e-6):
             continue  # the same minimum, found again
         kept.append(T)
         weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
-        distances.append(float(d))
+        distances.append(near[0])
     w = np.array(weights) / np.sum(weights)
     return float(np.sqrt(np.sum(w * np.square(distances))))
 
@@ -703,6 +697,7 @@ def refine_point_to_plane(
     Q, n, e = evaluate(T, beta)
     s = scale if scale is not None else _robust_scale(e, 1e-5)
     current = cost(e, beta, s)
+    zs = float(np.sqrt(np.mean(z**2)))  # the bias step's motion over the touches
     mu = 1e-6  # the damping, relative to the normal equations' diagonal
     converged = False
     iterations = 0
@@ -720,7 +715,6 @@ def refine_point_to_plane(
             H[6, 6] += lam
             g[6] += lam * beta
         L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
-        zs = float(np.sqrt(np.mean(z**2)))
         D = np.diag(np.maximum(np.diag(H), 1e-12 * np.max(np.diag(H))))
         while True:
             dx = -np.linalg.lstsq(H + mu * D, g, rcond=None)[0]

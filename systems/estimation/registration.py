@@ -654,29 +654,25 @@ def register(
     A = np.array([t.point for t in touches])
     initial_guesses = _seeds(initial_guesses, initial_guess, A)
     bound = _bound(initial_guess, max_misalignment_deg, max_misalignment_m)
-    # A full multi-start also hops to the lower minima about its choice; a
-    # single seed (the tracked pose between full registrations) does not.
-    restarts = 3 if len(initial_guesses) > 1 else 0
-    fit = p2p.register_touches(
-        surface,
-        touches,
-        initial_guesses,
-        bias_prior_m=touch_bias_prior_m,
-        bound=bound,
-        restarts=restarts,
-    )
+
+    def fit_from(seeds):
+        # A full multi-start also hops to the lower minima about its choice;
+        # a single seed (the tracked pose between full registrations) does not.
+        return p2p.register_touches(
+            surface,
+            touches,
+            seeds,
+            bias_prior_m=touch_bias_prior_m,
+            bound=bound,
+            restarts=3 if len(seeds) > 1 else 0,
+        )
+
+    fit = fit_from(initial_guesses)
     if not fit["admissible"]:
         # The seeds given (a tracked pose that walked off) found nothing
         # within the bound: start again about the guess.
         center = np.eye(4) if bound.center is None else bound.center
-        fit = p2p.register_touches(
-            surface,
-            touches,
-            default_initial_guesses(center, A),
-            bias_prior_m=touch_bias_prior_m,
-            bound=bound,
-            restarts=3,
-        )
+        fit = fit_from(default_initial_guesses(center, A))
         if not fit["admissible"]:
             raise RegistrationError(
                 f"no pose within the misalignment bound fits the probes: the best is "
