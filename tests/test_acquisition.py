@@ -7,7 +7,11 @@ from scipy.stats import norm
 from systems.estimation.acquisition import (
     STRATEGIES,
     ExpectedImprovement,
+    JointStrategy,
+    LevelSetEstimation,
     MaximumVariance,
+    PlugInExpectedImprovement,
+    ProposalContext,
     RasterGrid,
     expected_improvement,
     log_expected_improvement,
@@ -130,3 +134,94 @@ def test_the_strategy_names_are_defined_once_and_match_the_strategies():
     from systems.estimation.constants import STRATEGY_NAMES
 
     assert tuple(sorted(STRATEGIES)) == STRATEGY_NAMES
+
+
+def _two_features(X):
+    """An analytic field: 100 N/m tissue with a 500 and a 400 N/m disc."""
+    d1 = np.hypot(X[:, 0] - 0.012, X[:, 1] - 0.010)
+    d2 = np.hypot(X[:, 0] - 0.030, X[:, 1] - 0.020)
+    return (
+        100 + 400 / (1 + np.exp((d1 - 0.005) / 0.0007)) + 300 / (1 + np.exp((d2 - 0.004) / 0.0007))
+    )
+
+
+def test_level_set_classification_rule():
+    lse = LevelSetEstimation(contrast=2.0, beta=9.0, accuracy=0.05)
+    mean = np.array([300.0, 100.0, 210.0, 195.0, 150.0])
+    std = np.array([10.0, 10.0, 10.0, 1.0, 30.0])
+    h = 200.0
+    # 300 - 30 + 10 > 200: stiff; 100 + 30 - 10 <= 200: not; 210 +- 30 straddles;
+    # 195 +- 3 is within eps = 10 of h on the low side; 150 + 90 - 10 > 200: open.
+    assert lse.classify(mean, std, h).tolist() == [1, -1, 0, -1, 0]
+    a = lse.ambiguity(mean, std, h)
+    assert a[2] == pytest.approx(30 - 10) and a[4] == pytest.approx(90 - 50)
+    # The threshold is twice the baseline: the median of the whole grid's mean.
+    grid = np.r_[np.full(80, 100.0), np.full(20, 600.0)]
+    assert lse.threshold(mean, ProposalContext(grid_mean=grid)) == pytest.approx(200.0)
+    assert LevelSetEstimation(threshold_N_per_m=350.0).threshold(mean) == 350.0
+    # The next probe is the most ambiguous unclassified candidate.
+    assert (
+        lse.propose(mean, std, np.zeros((5, 2)), mean, 0, None, ProposalContext(grid_mean=grid))
+        == 4
+    )
+    with pytest.raises(ValueError, match="contrast"):
+        LevelSetEstimation(contrast=0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_level_set_finds_an_analytic_stiff_region(seed):
+    from systems.estimation.metrics import map_metrics
+    from systems.estimation.planner import ProbePlanner
+
+    roi = RegionOfInterest.rectangle(0, 0.04, 0, 0.03)
+    planner = ProbePlanner(roi, strategy="lse", grid_n=60, seed=seed)
+    truth = _two_features(planner.candidates)
+    rng = np.random.default_rng(seed)
+    iou = []
+    for k in range(19 + 40):
+        xy = planner.next_target()
+        planner.observe(xy, _two_features(xy[None])[0] * (1 + 0.05 * rng.normal()))
+        planner.mark_tried(xy, 1e-3)
+        if k >= 19:
+            iou.append(map_metrics(planner.gp.predict_grid(), truth).iou)
+    # Measured on seeds 0-4: IoU 0.8 after 22-28 strategy probes (EI 29-47).
+    assert max(iou) >= 0.8
+
+
+def test_plug_in_ei_does_not_chase_an_outlier():
+    # One noisy reading far above the posterior mean sets the paper's
+    # incumbent out of reach: its EI is then highest wherever the std is,
+    # not where the mean is high. The plug-in incumbent is the best mean.
+    mean = np.array([300.0, 290.0, 100.0])
+    std = np.array([5.0, 5.0, 40.0])
+    y_observed = np.array([100.0, 600.0])  # 600: an outlier the GP smooths to 300
+    context = ProposalContext(observed_mean=np.array([100.0, 300.0]))
+    paper = ExpectedImprovement(explore_every=0)
+    plugin = PlugInExpectedImprovement(explore_every=0)
+    assert paper.incumbent(mean, y_observed, context) == 600.0
+    assert plugin.incumbent(mean, y_observed, context) == 300.0
+    assert paper.propose(mean, std, np.zeros((3, 2)), y_observed, 0, None, context) == 2
+    assert plugin.propose(mean, std, np.zeros((3, 2)), y_observed, 0, None, context) == 0
+    # Without the posterior at the observations it is the paper's EI.
+    assert plugin.incumbent(mean, y_observed, None) == 600.0
+
+
+def test_joint_strategy_gives_the_pose_its_share_of_the_probes():
+    mean = np.full(6, 200.0)
+    std = np.array([10.0, 9.9, 9.8, 5.0, 1.0, 1.0])  # the map's choice: 0
+    candidates = np.arange(12.0).reshape(6, 2)
+    gain = np.array([0.0, 0.0, 0.1, 0.3, 0.2, 0.0])  # the pose's: 3
+    context = ProposalContext(
+        grid_mean=np.full(100, 100.0), pose_gain=lambda xy: gain[xy[:, 0].astype(int) // 2]
+    )
+    lse = LevelSetEstimation(threshold_N_per_m=200.0)
+    half = JointStrategy(lse, pose_fraction=0.5)
+    picks = [half.propose(mean, std, candidates, mean, n, None, context) for n in range(6)]
+    assert picks == [0, 3, 0, 3, 0, 3]
+    third = JointStrategy(lse, pose_fraction=1 / 3)
+    assert sum(third.is_pose_probe(n) for n in range(30)) == 10
+    assert not any(JointStrategy(lse, pose_fraction=0).is_pose_probe(n) for n in range(30))
+    # No registration yet: every probe is the map's.
+    assert half.propose(mean, std, candidates, mean, 1, None, ProposalContext()) == 0
+    with pytest.raises(ValueError, match="pose_fraction"):
+        JointStrategy(pose_fraction=1.5)

@@ -1,6 +1,8 @@
 """Acquisition functions and probing strategies that pick the next probe."""
 
 import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import erfcx, log_ndtr, ndtr
@@ -79,6 +81,27 @@ def upper_confidence_bound(mean, std, beta=2.0, maximize=True):
     return mean + np.sqrt(beta) * std if maximize else -(mean - np.sqrt(beta) * std)
 
 
+@dataclass(frozen=True)
+class ProposalContext:
+    """What a strategy may know beyond the posterior at its candidates.
+
+    Attributes:
+        observed_mean: (n_observed,) the GP's posterior mean at the probes
+            observed so far, N/m (the incumbent of noise-aware EI).
+        grid_mean: (n_grid,) the posterior mean on the whole candidate grid,
+            tried points included, N/m (the tissue's baseline for a level
+            set).
+        pose_gain: A function of (k, 2) candidate positions (m) giving the
+            (k,) increase of the log-determinant of the pose's Fisher
+            information a probe there would bring; None before there is a
+            registration to predict it from.
+    """
+
+    observed_mean: np.ndarray | None = None
+    grid_mean: np.ndarray | None = None
+    pose_gain: Callable[[np.ndarray], np.ndarray] | None = None
+
+
 class ProbingStrategy:
     """Picks the next probe among candidates from the GP posterior.
 
@@ -94,7 +117,7 @@ class ProbingStrategy:
     # True for a plan fixed in advance (a raster): it sees every candidate.
     fixed_plan = False
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         """Index of the next probe in ``candidates``.
 
         Parameters
@@ -108,6 +131,8 @@ class ProbingStrategy:
         n_placed : int
             Probes this strategy has placed so far (after the initial design).
         rng : numpy.random.Generator
+        context : ProposalContext, optional
+            What else the planner knows (strategies that need it say so).
 
         Returns
         -------
@@ -138,14 +163,184 @@ class ExpectedImprovement(ProbingStrategy):
         k = self.explore_every
         return k > 0 and (n_placed + 1) % (k + 1) == 0
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def incumbent(self, mean, y_observed, context):
+        """The value to improve on: the largest stiffness observed (the paper's Y+)."""
+        return np.max(y_observed) if len(y_observed) else np.max(mean)
+
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         if self.is_exploration(n_placed):
             return _random_uncertain(std, self.explore_fraction, rng)
-        best_f = np.max(y_observed) if len(y_observed) else np.max(mean)
+        best_f = self.incumbent(mean, y_observed, context)
         score = log_expected_improvement(mean, std, best_f)
         if not np.isfinite(score).any():
             return int(np.argmax(std))
         return int(np.argmax(score))
+
+
+class PlugInExpectedImprovement(ExpectedImprovement):
+    """EI whose incumbent is the best posterior mean at the probes observed.
+
+    The paper's incumbent Y+ is the largest stiffness observed. Under
+    measurement noise that is the luckiest draw, not the stiffest tissue:
+    a single high reading sets a bar the posterior cannot reach anywhere
+    else, and EI then chases the outlier's neighbourhood. The plug-in
+    incumbent max_i mu(x_i) over the observed x_i (Picheny, Wagner &
+    Ginsbourger 2013, "A benchmark of kriging-based infill criteria for
+    noisy optimization", their "plug-in" EI; Vazquez et al. 2008) is what
+    the GP believes the best probed spot to be, so it moves with the
+    evidence rather than with one reading. Exploration every
+    ``explore_every`` probes as the paper's EI.
+
+    Needs ``context.observed_mean``; without it, falls back to the paper's
+    incumbent.
+    """
+
+    name = "ei_plugin"
+
+    def incumbent(self, mean, y_observed, context):
+        observed = None if context is None else context.observed_mean
+        if observed is not None and len(observed):
+            return float(np.max(observed))
+        return super().incumbent(mean, y_observed, context)
+
+
+class LevelSetEstimation(ProbingStrategy):
+    """Level-set estimation: probe where it is least sure which side of the threshold it is.
+
+    The stiff region is the super-level set {x : f(x) > h} of the stiffness
+    field. Following Gotovos, Casati, Hitz & Krause (IJCAI 2013, "Active
+    learning for level set estimation", LSE), each candidate's confidence
+    interval [mu - sqrt(beta) sigma, mu + sqrt(beta) sigma] classifies it as
+    stiff (lower end above h - eps), not stiff (upper end at most h + eps) or
+    unclassified, and the next probe is the unclassified candidate of
+    largest ambiguity min(upper - h, h - lower) = sqrt(beta) sigma - |mu - h|,
+    which is Bryan et al.'s straddle score (NIPS 2005) for sqrt(beta) = 1.96.
+    When every candidate is classified, the most ambiguous of all.
+
+    One simplification against Gotovos et al.: the confidence region is the
+    current posterior's interval, not its intersection over past steps
+    (the strategy is stateless; see ``ProbingStrategy``).
+
+    The threshold is stated as a user thinks of it: ``contrast`` times the
+    tissue's baseline, the median of the posterior mean over the whole
+    candidate grid (the ground truth's stiff region is defined the same
+    way, ``metrics.stiff_threshold``), or a stiffness in N/m.
+
+    Args:
+        contrast: h as a multiple of the baseline (default 2: a feature at
+            least twice as stiff as its surroundings).
+        threshold_N_per_m: h in N/m; overrides ``contrast``.
+        beta: Confidence parameter, sqrt(beta) standard deviations (9:
+            Gotovos et al.'s sqrt(beta) = 3).
+        accuracy: eps as a fraction of h (the classification's tolerance).
+    """
+
+    name = "lse"
+
+    def __init__(self, contrast=2.0, threshold_N_per_m=None, beta=9.0, accuracy=0.05):
+        if threshold_N_per_m is None and not contrast > 0:
+            raise ValueError(f"contrast {contrast} must be positive")
+        if threshold_N_per_m is not None and not threshold_N_per_m > 0:
+            raise ValueError(f"threshold {threshold_N_per_m} N/m must be positive")
+        if not beta > 0 or not accuracy >= 0:
+            raise ValueError(f"beta ({beta}) must be positive and accuracy ({accuracy}) >= 0")
+        self.contrast = contrast
+        self.threshold_N_per_m = threshold_N_per_m
+        self.beta = beta
+        self.accuracy = accuracy
+
+    def threshold(self, mean, context=None):
+        """h, N/m: the stated stiffness, or ``contrast`` times the map's median."""
+        if self.threshold_N_per_m is not None:
+            return float(self.threshold_N_per_m)
+        grid = None if context is None else context.grid_mean
+        return float(self.contrast * np.median(mean if grid is None else grid))
+
+    def classify(self, mean, std, h):
+        """+1 stiff, -1 not stiff, 0 unclassified, per candidate."""
+        half = np.sqrt(self.beta) * np.asarray(std, dtype=float)
+        mean = np.asarray(mean, dtype=float)
+        eps = self.accuracy * abs(h)
+        label = np.zeros(mean.shape, dtype=int)
+        label[mean - half + eps > h] = 1
+        label[mean + half - eps <= h] = -1
+        return label
+
+    def ambiguity(self, mean, std, h):
+        """min(upper - h, h - lower) of each candidate's interval."""
+        return np.sqrt(self.beta) * np.asarray(std, dtype=float) - np.abs(
+            np.asarray(mean, dtype=float) - h
+        )
+
+    def score(self, mean, std, context=None):
+        """The ambiguity, with classified candidates below every unclassified one."""
+        h = self.threshold(mean, context)
+        a = self.ambiguity(mean, std, h)
+        unclassified = self.classify(mean, std, h) == 0
+        if unclassified.any():
+            a = np.where(unclassified, a, -np.inf)
+        return a
+
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
+        return int(np.argmax(self.score(mean, std, context)))
+
+
+class JointStrategy(ProbingStrategy):
+    """Probes shared between the map and the registration, at a stated ratio.
+
+    A fraction ``pose_fraction`` of the strategy's probes go to the
+    registration, spread evenly (0.5: every other one); the rest to the map
+    (``map_strategy``, level-set estimation by default). A registration
+    probe goes where a touch would lower the predicted registration error
+    the most: the fraction of the mean-square error over the touches so far
+    that a touch at the candidate's predicted point and normal on the
+    registered CAD model removes (``information.PoseInformation.
+    rms_reduction``, I-optimal design). Before there is a registration
+    (``context.pose_gain`` None) every probe is the map's.
+
+    Why a ratio and not a weighted score: on the phantom at the paper's
+    noise (14 seeds, 60 strategy probes, synthetic probing), a weighted sum
+    of the normalized map and pose scores over the map's best 64
+    candidates changed neither the registration nor the map (RMS 0.29
+    against the level set's 0.30 mm), while every other probe for the pose
+    took the RMS from 0.32 to 0.27 mm at an IoU of 0.91 against 0.92, and
+    every probe for the pose to 0.20 mm at an IoU of 0.56.
+
+    Args:
+        map_strategy: The map's strategy (default ``LevelSetEstimation()``).
+        pose_fraction: The share of the probes for the registration, in [0, 1].
+        max_pose_candidates: The pose's gain, smooth over the organ, is
+            evaluated on at most this many candidates (every k-th of the
+            pool; each is a ray cast on the CAD model).
+    """
+
+    name = "joint"
+
+    def __init__(self, map_strategy=None, pose_fraction=0.5, max_pose_candidates=1000):
+        if not 0 <= pose_fraction <= 1:
+            raise ValueError(f"pose_fraction {pose_fraction} must be in [0, 1]")
+        if max_pose_candidates < 1:
+            raise ValueError(f"max_pose_candidates {max_pose_candidates} must be at least 1")
+        self.map_strategy = map_strategy if map_strategy is not None else LevelSetEstimation()
+        self.pose_fraction = float(pose_fraction)
+        self.max_pose_candidates = int(max_pose_candidates)
+
+    def is_pose_probe(self, n_placed):
+        """Whether the strategy's probe number ``n_placed`` (from 0) is the pose's."""
+        f = self.pose_fraction
+        return np.floor((n_placed + 1) * f + 1e-9) > np.floor(n_placed * f + 1e-9)
+
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
+        if context is not None and context.pose_gain is not None and self.is_pose_probe(n_placed):
+            candidates = np.asarray(candidates)
+            step = -(-len(candidates) // self.max_pose_candidates)  # ceil
+            subset = np.arange(0, len(candidates), step)
+            gain = np.asarray(context.pose_gain(candidates[subset]), dtype=float)
+            if np.any(gain > 0):
+                return int(subset[np.argmax(np.where(np.isfinite(gain), gain, -np.inf))])
+        return self.map_strategy.propose(
+            mean, std, candidates, y_observed, n_placed, rng, context=context
+        )
 
 
 class UpperConfidenceBound(ProbingStrategy):
@@ -156,7 +351,7 @@ class UpperConfidenceBound(ProbingStrategy):
     def __init__(self, beta=4.0):
         self.beta = beta
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         return int(np.argmax(upper_confidence_bound(mean, std, self.beta)))
 
 
@@ -165,7 +360,7 @@ class MaximumVariance(ProbingStrategy):
 
     name = "maxvar"
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         return int(np.argmax(std))
 
 
@@ -174,7 +369,7 @@ class UniformRandom(ProbingStrategy):
 
     name = "uniform"
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         return int(rng.integers(len(candidates)))
 
 
@@ -220,7 +415,7 @@ class RasterGrid(ProbingStrategy):
                     order.append(i)
         return order
 
-    def propose(self, mean, std, candidates, y_observed, n_placed, rng):
+    def propose(self, mean, std, candidates, y_observed, n_placed, rng, context=None):
         order = self.raster(candidates)
         if n_placed < len(order):
             return order[n_placed]
@@ -242,6 +437,9 @@ STRATEGIES = {
     cls.name: cls
     for cls in (
         ExpectedImprovement,
+        PlugInExpectedImprovement,
+        LevelSetEstimation,
+        JointStrategy,
         UpperConfidenceBound,
         MaximumVariance,
         UniformRandom,

@@ -6,7 +6,11 @@ line reads them at start-up without loading numpy or Drake)."""
 MM = 1e-3
 
 # The probing strategies (``systems.estimation.acquisition.STRATEGIES``).
-STRATEGY_NAMES = ("ei", "grid", "maxvar", "ucb", "uniform")
+STRATEGY_NAMES = ("ei", "ei_plugin", "grid", "joint", "lse", "maxvar", "ucb", "uniform")
+
+# The GP's hyperparameters (``systems.estimation.loop.EstimatorConfig``): the
+# paper's fixed values, or type-II maximum likelihood refitted on a schedule.
+GP_HYPERPARAMETERS = ("fixed", "ml")
 
 # The palpation station's fidelities (``diagrams.station``): the controlled
 # robot simulated, or each probe answered by posed contact queries.

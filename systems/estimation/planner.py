@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from systems.estimation.acquisition import ProbingStrategy, make_strategy
+from systems.estimation.acquisition import ProbingStrategy, ProposalContext, make_strategy
 from systems.estimation.gp import StiffnessGP
 
 
@@ -15,8 +15,8 @@ class ProbePlanner:
 
     Args:
         roi: ``RegionOfInterest`` in the tool frame.
-        strategy: A ``ProbingStrategy`` or its name (``ei``, ``ucb``,
-            ``maxvar``, ``uniform``, ``grid``).
+        strategy: A ``ProbingStrategy`` or its name (one of
+            ``acquisition.STRATEGIES``).
         gp: The ``StiffnessGP`` (default: the paper's, l = 3 mm).
         grid_n: Candidate grid points along each side of the ROI's box.
         n_interior: Interior points of the initial design (default: the
@@ -56,7 +56,7 @@ class ProbePlanner:
         """Probes placed by the strategy (after the initial design)."""
         return max(0, self.n_proposed - len(self.initial))
 
-    def next_target(self, available=None):
+    def next_target(self, available=None, pose_gain=None):
         """The (x, y) of the next probe, m.
 
         Args:
@@ -64,6 +64,9 @@ class ProbePlanner:
                 candidates the strategy may choose (e.g. where a replay still
                 has unused data). The initial design and a fixed plan (the
                 raster) ignore it.
+            pose_gain: Optional function of (k, 2) positions giving the
+                pose information a probe there would add
+                (``ProposalContext.pose_gain``).
         """
         if self.n_proposed < len(self.initial):
             target = self.initial[self.n_proposed]
@@ -79,6 +82,11 @@ class ProbePlanner:
                 pool = np.flatnonzero(mask)
                 if pool.size == 0:
                     raise ValueError("no candidate is available")
+            context = ProposalContext(
+                observed_mean=self.gp.predict_observed(),
+                grid_mean=mean,
+                pose_gain=pose_gain,
+            )
             i = self.strategy.propose(
                 mean[pool],
                 std[pool],
@@ -86,6 +94,7 @@ class ProbePlanner:
                 self.gp.y_train_,
                 self.n_placed,
                 self.rng,
+                context=context,
             )
             target = self.candidates[pool[i]]
         self.n_proposed += 1

@@ -411,7 +411,9 @@ class TrustLimits:
     min_residual_m: float = 0.05e-3
 
 
-def _jacobian(Q, normals, center):
+def pose_jacobian(Q, normals, center):
+    """Point-to-plane Jacobian rows [(q - center) x n, n] of a small rotation
+    about ``center`` and a translation, for points Q with normals n (frame C)."""
     return np.hstack([np.cross(Q - center, normals), normals])
 
 
@@ -461,7 +463,7 @@ def pose_uncertainty(
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
     Q, n, r = point_to_plane_residuals(surface, A, T)
     center = Q.mean(axis=0)
-    J = _jacobian(Q, n, center)
+    J = pose_jacobian(Q, n, center)
     with_bias = z is not None
     if with_bias:
         z = np.asarray(z, dtype=float).reshape(-1)
@@ -704,7 +706,7 @@ def refine_point_to_plane(
     while iterations < max_iterations and not converged:
         iterations += 1
         center = Q.mean(axis=0)
-        J = _jacobian(Q, n, center)
+        J = pose_jacobian(Q, n, center)
         w = 1.0 / (1.0 + (e / (c * s)) ** 2) if robust else np.ones_like(e)
         if with_bias:
             J = np.hstack([J, -z[:, None]])
