@@ -108,3 +108,80 @@ def test_bad_input_is_named():
     gp = StiffnessGP().fit([[0.0, 0.0]], [1.0])
     with pytest.raises(ValueError, match="coordinates"):
         gp.add([0.0, 0.0, 0.0], 1.0)
+
+
+def _bump_data(seed, n=80):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(0, 0.04, (n, 2))
+    y = 300 + 600 * np.exp(-np.sum((X - 0.02) ** 2, axis=1) / (2 * 0.005**2))
+    return X, y + rng.normal(0, 30, n)
+
+
+def _sklearn_gp(X, y):
+    from sklearn.gaussian_process.kernels import WhiteKernel
+
+    kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(3e-3, (0.5e-3, 30e-3)) + WhiteKernel(
+        1e-2, (1e-4, 1.0)
+    )
+    return GaussianProcessRegressor(
+        kernel, normalize_y=True, n_restarts_optimizer=5, random_state=0, alpha=1e-12
+    ).fit(X, y)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_marginal_likelihood_and_its_optimum_match_scikit_learn(seed):
+    X, y = _bump_data(seed)
+    sk = _sklearn_gp(X, y)
+    gp = StiffnessGP().fit(X, y)
+    log_c, log_l, log_noise = sk.kernel_.theta  # (sigma_f^2, l, alpha)
+    theta = np.array([log_l, 0.5 * log_c, log_noise])
+    assert gp.log_marginal_likelihood(theta) == pytest.approx(
+        sk.log_marginal_likelihood(sk.kernel_.theta), rel=1e-9
+    )
+    # The analytic gradient against central differences.
+    _, grad = gp.log_marginal_likelihood(theta + 0.1, eval_gradient=True)
+    h = 1e-6
+    numeric = [
+        (
+            gp.log_marginal_likelihood(theta + 0.1 + h * e)
+            - gp.log_marginal_likelihood(theta + 0.1 - h * e)
+        )
+        / (2 * h)
+        for e in np.eye(3)
+    ]
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-6)
+    gp.optimize_hyperparameters(n_restarts=2)
+    assert gp.log_marginal_likelihood_value_ >= sk.log_marginal_likelihood_value_ - 1e-4
+    assert gp.length_scale == pytest.approx(np.exp(log_l), rel=1e-2)
+    assert gp.alpha == pytest.approx(np.exp(log_noise), rel=2e-2)
+    # Refitted with the optimum: the posterior is scikit-learn's.
+    np.testing.assert_allclose(gp.predict(X[:10]), sk.predict(X[:10]), rtol=1e-4)
+
+
+def test_the_learned_length_scale_follows_the_tissue():
+    # Data drawn from the model itself with l = 8 mm: ML finds it, the
+    # paper's fixed 3 mm is far off.
+    rng = np.random.default_rng(5)
+    X = rng.uniform(0, 0.05, (100, 2))
+    K = np.exp(-0.5 * np.sum((X[:, None] - X[None]) ** 2, axis=2) / 0.008**2)
+    y = 400 + 100 * (np.linalg.cholesky(K + 1e-8 * np.eye(100)) @ rng.normal(size=100))
+    y += rng.normal(0, 5, 100)
+    gp = StiffnessGP().fit(X, y).optimize_hyperparameters()
+    assert 0.006 < gp.length_scale < 0.011
+
+
+def test_hyperparameter_bounds_are_checked():
+    X, y = _bump_data(0, n=10)
+    gp = StiffnessGP().fit(X, y)
+    with pytest.raises(ValueError, match="unknown hyperparameter 'nu'"):
+        gp.optimize_hyperparameters(bounds={"nu": (1, 2)})
+    with pytest.raises(ValueError, match="0 < low <= high"):
+        gp.optimize_hyperparameters(bounds={"alpha": (1.0, 0.1)})
+    with pytest.raises(ValueError, match="at least 2"):
+        StiffnessGP().fit(X[:1], y[:1]).optimize_hyperparameters()
+
+
+def test_posterior_mean_at_the_observations():
+    X, y = _bump_data(1, n=40)
+    gp = StiffnessGP().fit(X, y)
+    np.testing.assert_allclose(gp.predict_observed(), gp.predict(X), rtol=1e-10)

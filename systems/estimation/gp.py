@@ -1,8 +1,20 @@
 """Gaussian-process regression of stiffness over the probed surface."""
 
 import numpy as np
-from scipy.linalg import LinAlgError, cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
+
+# Bounds of the type-II maximum-likelihood hyperparameters
+# (``StiffnessGP.optimize_hyperparameters``): the length-scale, m (from a
+# sixth of the paper's 3 mm to a whole ROI), the prior standard deviation of
+# the standardized process, and the noise variance in its units.
+DEFAULT_HYPERPARAMETER_BOUNDS = {
+    "length_scale": (0.5e-3, 30e-3),
+    "sigma_f": (0.1, 10.0),
+    "alpha": (1e-4, 1.0),
+}
+_HYPERPARAMETERS = ("length_scale", "sigma_f", "alpha")
 
 
 def squared_exponential(XA, XB, length_scale, sigma_f):
@@ -207,6 +219,19 @@ class StiffnessGP:
             return mean, s * np.sqrt(np.clip(var, 0.0, None))
         return mean
 
+    def predict_observed(self):
+        """Posterior mean at the observations themselves, N/m, in O(n^2).
+
+        mu(X) = K (K + alpha I)^-1 y = y - alpha (K + alpha I)^-1 y (in the
+        standardized units), one triangular solve on the cached factor.
+        """
+        n = self.n_samples_
+        if n == 0:
+            return np.empty(0)
+        m, s = self._normalization()
+        w = solve_triangular(self._L[:n, :n], self._beta_norm(), lower=True, trans="T")
+        return self._y[:n] - s * self.alpha * w
+
     def set_prediction_grid(self, X_grid):
         """Cache the posterior on a fixed grid (the candidates), kept by ``add``.
 
@@ -250,6 +275,110 @@ class StiffnessGP:
             var = self.sigma_f**2 - g["q"]
             return mean, s * np.sqrt(np.clip(var, 0.0, None))
         return mean
+
+    # -- hyperparameters -------------------------------------------------
+
+    def log_marginal_likelihood(self, theta=None, eval_gradient=False):
+        """log p(y | X, theta) of the (standardized) observations.
+
+        Rasmussen & Williams eq. (5.8), with the gradient of eq. (5.9).
+
+        Parameters
+        ----------
+        theta : array-like of shape (3,), optional
+            log(length_scale), log(sigma_f), log(alpha); default the GP's own.
+        eval_gradient : bool
+            Also return the gradient with respect to theta.
+
+        Returns
+        -------
+        lml : float
+        grad : ndarray of shape (3,), if eval_gradient
+        """
+        n = self.n_samples_
+        if n == 0:
+            raise ValueError("no observations: fit the GP first")
+        if theta is None:
+            theta = np.log([self.length_scale, self.sigma_f, self.alpha])
+        length_scale, sigma_f, alpha = np.exp(np.asarray(theta, dtype=float))
+        X = self.X_train_
+        m, s = self._normalization()
+        y = (self.y_train_ - m) / s
+        d2 = cdist(X / length_scale, X / length_scale, metric="sqeuclidean")
+        Kf = sigma_f**2 * np.exp(-0.5 * d2)
+        K = Kf + alpha * np.eye(n)
+        try:
+            L = cholesky(K, lower=True)
+        except LinAlgError:
+            return (-np.inf, np.zeros(3)) if eval_gradient else -np.inf
+        a = cho_solve((L, True), y)
+        lml = -0.5 * y @ a - np.log(np.diag(L)).sum() - 0.5 * n * np.log(2 * np.pi)
+        if not eval_gradient:
+            return float(lml)
+        W = np.outer(a, a) - cho_solve((L, True), np.eye(n))
+        dK = (Kf * d2, 2.0 * Kf, alpha * np.eye(n))
+        grad = np.array([0.5 * np.einsum("ij,ji->", W, D) for D in dK])
+        return float(lml), grad
+
+    def optimize_hyperparameters(self, bounds=None, n_restarts=2, seed=0):
+        """Set the hyperparameters to their type-II maximum likelihood, and refit.
+
+        Maximizes ``log_marginal_likelihood`` over log(length_scale),
+        log(sigma_f), log(alpha) within ``bounds`` with L-BFGS-B, from the
+        current values and ``n_restarts`` log-uniform draws (as
+        scikit-learn's ``GaussianProcessRegressor(n_restarts_optimizer=)``),
+        then conditions on the same observations with the optimum.
+
+        Parameters
+        ----------
+        bounds : dict, optional
+            (low, high) per name in ``DEFAULT_HYPERPARAMETER_BOUNDS``.
+        n_restarts : int
+            Random starts besides the current values.
+        seed : int
+            Seed of the random starts.
+
+        Returns
+        -------
+        self : StiffnessGP
+        """
+        bounds = {**DEFAULT_HYPERPARAMETER_BOUNDS, **(bounds or {})}
+        for name, (lo, hi) in bounds.items():
+            if name not in DEFAULT_HYPERPARAMETER_BOUNDS:
+                raise ValueError(
+                    f"unknown hyperparameter {name!r}: bound one of {list(_HYPERPARAMETERS)}"
+                )
+            if not 0 < lo <= hi:
+                raise ValueError(f"bounds of {name} must be 0 < low <= high; got ({lo}, {hi})")
+        log_bounds = np.log([bounds[name] for name in _HYPERPARAMETERS])
+        if self.n_samples_ < 2:
+            raise ValueError(
+                f"{self.n_samples_} observation(s): the marginal likelihood needs at least 2"
+            )
+        start = np.clip(
+            np.log([self.length_scale, self.sigma_f, self.alpha]),
+            log_bounds[:, 0],
+            log_bounds[:, 1],
+        )
+        rng = np.random.default_rng(seed)
+        starts = [start] + [
+            rng.uniform(log_bounds[:, 0], log_bounds[:, 1]) for _ in range(n_restarts)
+        ]
+
+        def objective(theta):
+            lml, grad = self.log_marginal_likelihood(theta, eval_gradient=True)
+            if not np.isfinite(lml):
+                return 1e25, np.zeros(3)
+            return -lml, -grad
+
+        best = None
+        for x0 in starts:
+            res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=log_bounds)
+            if best is None or res.fun < best.fun:
+                best = res
+        self.length_scale, self.sigma_f, self.alpha = (float(v) for v in np.exp(best.x))
+        self.log_marginal_likelihood_value_ = -float(best.fun)
+        return self.fit(self.X_train_.copy(), self.y_train_.copy())
 
     # -- state -----------------------------------------------------------
 

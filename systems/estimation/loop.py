@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from systems.estimation.aiming import aim_for_contact
-from systems.estimation.constants import DEFORMATIONS, STRATEGY_NAMES
+from systems.estimation.constants import DEFORMATIONS, GP_HYPERPARAMETERS, STRATEGY_NAMES
 from systems.estimation.errors import check_wavelength_range
 from systems.estimation.gp import StiffnessGP
+from systems.estimation.information import pose_information, probe_information_gain
 from systems.estimation.planner import ProbePlanner
 from systems.estimation.point_to_plane import CadError
 from systems.estimation.probe_log import USABLE_STATUSES
@@ -51,8 +52,11 @@ from systems.estimation.stiffness import fit_probe_stiffness
 class EstimatorConfig:
     """The estimator's settings (the paper's by default); a field of a ``Scenario``."""
 
-    # The probing strategy after the initial design: ei (the paper's), ucb,
-    # maxvar, uniform or grid.
+    # The probing strategy after the initial design (systems.estimation.
+    # acquisition.STRATEGIES): ei (the paper's), ei_plugin (EI on the best
+    # posterior mean), lse (level-set estimation of the stiff region), joint
+    # (lse weighed with the pose information a probe adds), ucb, maxvar,
+    # uniform or grid.
     strategy: str = "ei"
     # Candidate grid points along each side of the ROI's bounding box.
     grid_n: int = 60
@@ -64,6 +68,13 @@ class EstimatorConfig:
     # The GP's observation-noise variance, in units of the standardized
     # observations' variance.
     gp_alpha: float = 1e-2
+    # The GP's hyperparameters: fixed (the paper's, the three above) or ml
+    # (type-II maximum likelihood within gp.DEFAULT_HYPERPARAMETER_BOUNDS,
+    # started from the three above), refitted once gp_refit_from stiffness
+    # observations are in and every gp_refit_every after.
+    gp_hyperparameters: str = "fixed"
+    gp_refit_from: int = 10
+    gp_refit_every: int = 10
     # The CMU's multi-start schedule: the first registration (all seeds)
     # once this many usable probes are in, again every reregister_every
     # usable probes after it; one refinement from the last estimate between.
@@ -109,6 +120,13 @@ class EstimatorConfig:
             "deformation",
             f"{self.deformation!r} is not one of {', '.join(DEFORMATIONS)}",
         )
+        require(
+            self.gp_hyperparameters in GP_HYPERPARAMETERS,
+            "gp_hyperparameters",
+            f"{self.gp_hyperparameters!r} is not one of {', '.join(GP_HYPERPARAMETERS)}",
+        )
+        require(self.gp_refit_from >= 2, "gp_refit_from", "the likelihood needs at least 2")
+        require(self.gp_refit_every >= 1, "gp_refit_every", "must be at least 1")
         require(self.grid_n >= 2, "grid_n", f"{self.grid_n} must be at least 2")
         require(self.cad_error_rms_m >= 0, "cad_error_rms_m", "must not be negative (m)")
         check_wavelength_range(
@@ -216,11 +234,33 @@ class PalpationLoop:
                 "the last target's record has not been observed: call observe(record) "
                 "before asking for the next target"
             )
-        desired = self.planner.next_target(available=available)
+        desired = self.planner.next_target(available=available, pose_gain=self._pose_gain())
         X_CR = None if self.registration is None else self.registration.transform
         aim, _, _ = aim_for_contact(desired, self.probe_radius, self.surface, X_CR, self.records)
         self.desired.append(desired)
         return aim
+
+    def _pose_gain(self):
+        """The pose information a probe would add, at the current registration
+        (``ProposalContext.pose_gain``); None without one."""
+        if self.surface is None or self.registration is None:
+            return None
+        touches = [
+            r.contact_point
+            for r in distinct([r for r in self.records if is_usable(r)])
+            if np.all(np.isfinite(r.contact_point))
+        ]
+        if not touches:
+            return None
+        surface, T = self.surface, self.registration.transform
+        cache = {}
+
+        def gain(xy):
+            if "info" not in cache:
+                cache["info"] = pose_information(surface, T, np.asarray(touches))
+            return probe_information_gain(surface, cache["info"], xy)
+
+        return gain
 
     def observe(self, record):
         """Take in the record of the probe aimed by the last ``next_target``.
@@ -242,10 +282,21 @@ class PalpationLoop:
             )
             if fit.valid and fit.slope_N_per_m > 0:
                 self.planner.observe(record.contact_point[:2], fit.slope_N_per_m)
+                self._refit_hyperparameters()
         self.fits.append(fit)
         self.gp_samples.append(self.planner.gp.n_samples_)
         self._register()
         return fit
+
+    def _refit_hyperparameters(self):
+        c = self.config
+        n = self.planner.gp.n_samples_
+        if (
+            c.gp_hyperparameters == "ml"
+            and n >= c.gp_refit_from
+            and (n - c.gp_refit_from) % c.gp_refit_every == 0
+        ):
+            self.planner.gp.optimize_hyperparameters(n_restarts=1, seed=n)
 
     def _register(self):
         if self.surface is None:

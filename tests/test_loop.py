@@ -1,0 +1,64 @@
+"""The palpation loop's strategy context and its GP hyperparameter schedule (no Drake)."""
+
+import numpy as np
+import pytest
+
+from systems.estimation.loop import EstimatorConfig, PalpationLoop
+from systems.estimation.synthetic import (
+    PAPER_NOISE,
+    PAPER_X_CR,
+    artery_stiffness,
+    roi_over_apex,
+    simulate_probes,
+)
+
+
+def run(loop, surface, n, seed=0, noise=True):
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        target = loop.next_target()
+        (record,) = simulate_probes(
+            surface,
+            PAPER_X_CR,
+            target[None],
+            artery_stiffness,
+            rng=rng,
+            first_id=k,
+            **(PAPER_NOISE if noise else {}),
+        )
+        loop.observe(record)
+        yield loop
+
+
+def test_ml_hyperparameters_are_refitted_on_their_schedule_only(phantom):
+    config = EstimatorConfig(gp_hyperparameters="ml", gp_refit_from=10, gp_refit_every=10)
+    loop = PalpationLoop(roi_over_apex(PAPER_X_CR), surface=None, config=config, seed=1)
+    seen = []
+    for step in run(loop, phantom, 45):
+        gp = step.planner.gp
+        seen.append((gp.n_samples_, gp.length_scale, gp.sigma_f, gp.alpha))
+    changes = [n for (n, *a), (_, *b) in zip(seen[1:], seen[:-1], strict=True) if a != b]
+    assert set(changes) <= {10, 20, 30, 40} and len(changes) >= 2
+    # The artery is wider than the paper's 3 mm: the likelihood says so.
+    assert seen[-1][1] > 3e-3
+    fixed = PalpationLoop(roi_over_apex(PAPER_X_CR), surface=None, seed=1)
+    for _ in run(fixed, phantom, 25):
+        pass
+    assert fixed.planner.gp.length_scale == 3e-3
+    with pytest.raises(ValueError, match="gp_hyperparameters: 'map' is not one of fixed, ml"):
+        EstimatorConfig(gp_hyperparameters="map").validate()
+
+
+def test_the_pose_gain_comes_with_the_registration_and_is_zero_off_the_organ(phantom):
+    roi = roi_over_apex(PAPER_X_CR)
+    loop = PalpationLoop(roi, surface=phantom, config=EstimatorConfig(strategy="joint"))
+    steps = run(loop, phantom, 30, noise=False)
+    for _ in range(9):
+        next(steps)
+    assert loop.registration is None and loop._pose_gain() is None
+    for _ in steps:
+        pass
+    gain = loop._pose_gain()
+    inside = roi.grid(n=8)
+    g = gain(np.vstack([inside, [[1.0, 1.0]]]))
+    assert np.all(g[:-1] >= 0) and g[:-1].max() > 0 and g[-1] == 0
