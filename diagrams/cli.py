@@ -282,11 +282,21 @@ def cmd_replay(args):
     )
     figures = [] if args.no_figures else _replay_figures(args.out, result)
     final = result.steps[-1]
+    if truth.stiff_mask().any():
+        region = (
+            f"stiff-region IoU {final['iou']:.2f}, F1 {final['f1']:.2f} (threshold "
+            f"{truth.threshold:.0f} N/m)"
+        )
+    else:
+        region = (
+            f"no stiff region: the threshold {truth.threshold:.0f} N/m (twice the median) "
+            f"is above the whole field (max {truth.values.max():.0f} N/m), so IoU and F1 "
+            "are not defined"
+        )
     print(
         f"{dataset.name}: {args.strategy} seed {args.seed}, {args.initial} + {args.probes} "
         f"probes of {len(dataset.usable)} usable: map RMSE {final['rmse']:.0f} N/m, "
-        f"stiff-region IoU {final['iou']:.2f}, F1 {final['f1']:.2f} (threshold "
-        f"{truth.threshold:.0f} N/m); snapping distance median "
+        f"{region}; snapping distance median "
         f"{summary['snap_mm']['median']:.2f} mm, max {summary['snap_mm']['max']:.2f} mm; "
         f"{result.wall_time_s:.2f} s"
     )
@@ -326,6 +336,7 @@ def _replay_summary(args, dataset, result, t_load):
             "median_N_per_m": float(np.median(truth.values)),
             "max_N_per_m": float(np.max(truth.values)),
             "stiff_threshold_N_per_m": truth.threshold,
+            "stiff_region": bool(truth.stiff_mask().any()),
             "stiff_fraction": float(np.mean(truth.stiff_mask())),
         },
         "metrics_after_strategy_probes": checkpoints,

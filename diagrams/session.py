@@ -2,6 +2,7 @@
 metrics, figures, summary and (optionally) recording - what ``palpate run``
 does, callable from analysis scripts."""
 
+import dataclasses
 import json
 import os
 import sys
@@ -75,6 +76,7 @@ def run_session(
     deformation=None,
     registration=None,
     figures=True,
+    gp_hyperparameters=None,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
@@ -93,6 +95,8 @@ def run_session(
         registration: "robust" or the paper's "cmu" (None: the scenario's).
         figures: Write the maps and the registration view (PNG) and the
             ground truth (CSV); a sweep's runs go without.
+        gp_hyperparameters: "fixed" or "ml" (None: the scenario's,
+            ``estimator.gp_hyperparameters``).
 
     Returns:
         (summary dict, as written to summary.json; list of what was written).
@@ -113,6 +117,13 @@ def run_session(
     from systems.estimation.registration import registration_note
 
     scenario = realize_pose(load_scenario(scenario_name), seed)
+    if gp_hyperparameters is not None:
+        scenario = dataclasses.replace(
+            scenario,
+            estimator=dataclasses.replace(
+                scenario.estimator, gp_hyperparameters=gp_hyperparameters
+            ).validate(),
+        )
     strategy = strategy or scenario.estimator.strategy
     deformation = deformation or scenario.estimator.deformation
     n = probes if probes is not None else scenario.n_initial + scenario.n_probes
@@ -235,7 +246,16 @@ def run_session(
             "iou": metrics.iou,
             "f1": metrics.f1,
             "stiff_threshold_N_per_m": metrics.threshold,
+            "stiff_region": metrics.stiff_region,
             "ground_truth_points": len(truth.grid),
+            # The GP's hyperparameters at the end (fixed, or the last
+            # maximum-likelihood refit; the curve's maps use these).
+            "gp": {
+                "hyperparameters": scenario.estimator.gp_hyperparameters,
+                "length_scale_mm": gp.length_scale / MM,
+                "sigma_f": gp.sigma_f,
+                "alpha": gp.alpha,
+            },
             # After c probes of the strategy past the initial design.
             "initial_design": n0,
             "after_design": {
@@ -354,12 +374,23 @@ def write_curve(path, curve, gp_samples):
 
 
 def write_json(path, data):
-    """Write ``data`` as indented JSON, making the folder."""
+    """Write ``data`` as indented JSON, making the folder; NaN is written null
+    (a metric that is not defined, e.g. IoU without a stiff region)."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     with open(path, "w") as f:
-        json.dump(data, f, indent=2)
+        json.dump(_nan_to_none(data), f, indent=2, allow_nan=False)
         f.write("\n")
+
+
+def _nan_to_none(value):
+    if isinstance(value, float) and value != value:
+        return None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_nan_to_none(v) for v in value]
+    return value
 
 
 def progress_bar(total, desc, disable=False):

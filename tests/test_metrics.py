@@ -80,9 +80,9 @@ def test_map_curve_is_the_gp_after_each_probe():
 
     rng = np.random.default_rng(4)
     grid = rng.uniform(0, 0.02, size=(200, 2))
-    truth = np.where(grid[:, 0] > 0.01, 2000.0, 500.0)
+    truth = np.where(grid[:, 0] > 0.015, 2000.0, 500.0)
     X = rng.uniform(0, 0.02, size=(12, 2))
-    y = np.where(X[:, 0] > 0.01, 2000.0, 500.0)
+    y = np.where(X[:, 0] > 0.015, 2000.0, 500.0)
     gp = StiffnessGP()
     for x, v in zip(X, y, strict=True):
         gp.add(x, v)
@@ -104,3 +104,18 @@ def test_map_curve_is_the_gp_after_each_probe():
         map_curve(gp, [0, 2, 1], grid, truth)
     with pytest.raises(ValueError, match="sample counts must rise"):
         map_curve(gp, [13], grid, truth)
+
+
+def test_a_field_without_a_stiff_region_reports_that_not_a_perfect_score():
+    # Ex vivo tissue that varies by less than twice its baseline: the
+    # threshold lies above the whole field, and there is nothing to find.
+    truth = np.linspace(100.0, 180.0, 100)
+    m = map_metrics(truth, truth)
+    assert not m.stiff_region
+    assert m.threshold > truth.max()
+    assert all(np.isnan(v) for v in (m.iou, m.precision, m.recall, m.f1))
+    assert m.rmse == 0
+    # An empty estimate of a real region: nothing found, precision 0 (not 1).
+    stiff = np.r_[np.full(80, 100.0), np.full(20, 500.0)]
+    empty = map_metrics(np.full(100, 100.0), stiff)
+    assert empty.stiff_region and empty.iou == 0 and empty.precision == 0 and empty.recall == 0

@@ -16,12 +16,12 @@ from systems.estimation.probing_data import dataset_from_slots, load_probing_dat
 from systems.estimation.replay import ReplayError, ground_truth, replay
 
 
-def lattice_dataset(spacing_mm=2.0, n=15):
+def lattice_dataset(spacing_mm=2.0, n=15, blob=1000.0):
     """A recorded grid of probes over a 28 mm square with one stiff blob."""
     slots, i = [], 0
     for x in np.arange(n) * spacing_mm:
         for y in np.arange(n) * spacing_mm:
-            k = 200.0 + 1000.0 * np.exp(-((x - 20) ** 2 + (y - 10) ** 2) / (2 * 3.0**2))
+            k = 200.0 + blob * np.exp(-((x - 20) ** 2 + (y - 10) ** 2) / (2 * 3.0**2))
             slots.append(
                 make_slot(
                     stiffness=k, centre=(x, y, -50.0), normal=(0, 0, 1), noise_N=0.002, seed=i
@@ -81,6 +81,18 @@ def test_replay_says_what_to_change(lattice):
         replay(lattice, "uniform", n_initial=19, n_probes=400, grid_n=40)
     with pytest.raises(ReplayError, match="vertices"):
         replay(lattice, "uniform", n_initial=3, n_probes=5, grid_n=40)
+
+
+def test_a_set_without_a_stiff_region_says_so_and_scores_nothing():
+    # A blob 75% over its tissue: below the stiff region's "twice the
+    # baseline", as on the recorded meat0904_region4 (max 241, median 127 N/m).
+    weak = lattice_dataset(blob=150.0)
+    result = replay(weak, "ei", n_initial=19, n_probes=10, seed=0, grid_n=40)
+    assert not result.truth.stiff_mask().any()
+    assert result.truth.threshold > result.truth.values.max()
+    for step in result.steps:
+        assert np.isnan(step["iou"]) and np.isnan(step["f1"])
+        assert np.isfinite(step["rmse"])
 
 
 def test_silicone_ground_truth_has_two_stiff_features():

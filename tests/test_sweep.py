@@ -158,6 +158,7 @@ def test_killed_sweep_resumes_without_repeating_finished_tasks(tmp_path, serial)
         ({"checkpoints": [40, 20]}, "checkpoints"),
         ({"iou_target": 1.5}, "iou_target"),
         ({"deformation": "cubic"}, "deformation"),
+        ({"gp": ["fixed", "bayes"]}, "gp"),
         ({"scenarios": None}, "scenarios"),
         ({"seed": 3}, "seed"),
     ],
@@ -198,6 +199,13 @@ def test_tasks_are_every_combination_with_unique_ids():
     replay = [t for t in tasks if t.kind == "dataset"]
     assert {t.fidelity for t in replay} == {"replay"}
     assert parse_sweep(dict(SMALL, seeds=[3, 7])).seeds == [3, 7]
+    # The GP's hyperparameters are an axis; the paper's fixed ones keep the
+    # ids a results file from before the axis has.
+    both = parse_sweep(dict(SMALL, gp=["fixed", "ml"])).tasks()
+    assert len(both) == 2 * len(parse_sweep(SMALL).tasks())
+    ids = {t.task_id for t in both}
+    assert {t.task_id for t in parse_sweep(SMALL).tasks()} < ids
+    assert sum("__gpml__" in i for i in ids) == len(both) // 2
 
 
 def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):

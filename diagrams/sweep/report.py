@@ -36,6 +36,17 @@ def _curve(text):
     return np.array([_float(v) for v in text.split(" ")]) if text else np.zeros(0)
 
 
+def label_strategies(rows):
+    """Each row's strategy as the table names it: ``lse+ml`` for a strategy run
+    with maximum-likelihood GP hyperparameters (a results file from before
+    the ``gp`` column has the paper's fixed ones)."""
+    for r in rows:
+        gp = r.get("gp") or "fixed"
+        if gp != "fixed":
+            r["strategy"] = f"{r['strategy']}+{gp}"
+    return rows
+
+
 def checkpoints_of(rows):
     """The checkpoints and IoU target the results file's columns were made for."""
     keys = rows[0].keys()
@@ -69,6 +80,12 @@ def summarize(rows):
         g[target_key] = mean_interval(reached)
         g["reached"] = len(reached)
         g["ok"] = len(ok)
+        # A ground truth without a stiff region scores no IoU at all.
+        g["stiff_region"] = not ok or any(
+            np.isfinite(_float(r.get(k)))
+            for r in ok
+            for k in ["map_iou", *(f"iou_at_{c}" for c in checkpoints)]
+        )
         out.append(g)
     return out, checkpoints, target_key
 
@@ -87,7 +104,10 @@ def table(groups, checkpoints, target_key):
             row.append(format_interval(*g[f"rmse_at_{c}"], 0))
             row.append(format_interval(*g[f"iou_at_{c}"], 2))
             row.append(format_interval(*g[f"f1_at_{c}"], 2))
-        row.append(f"{format_interval(*g[target_key], 1)} ({g['reached']}/{g['ok']})")
+        if g["stiff_region"]:
+            row.append(f"{format_interval(*g[target_key], 1)} ({g['reached']}/{g['ok']})")
+        else:
+            row.append("no stiff region")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -153,7 +173,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if not os.path.exists(args.results):
         parser.error(f"no results file at {args.results}")
-    rows = read_results(args.results)
+    rows = label_strategies(read_results(args.results))
     if not rows:
         parser.error(f"{args.results} holds no finished task yet")
     out = args.out or os.path.dirname(os.path.abspath(args.results))

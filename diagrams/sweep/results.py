@@ -14,7 +14,8 @@ RESULTS_FILE = "results.csv"
 def result_columns(checkpoints, iou_target):
     at = [f"{m}_at_{c}" for c in checkpoints for m in ("rmse", "iou", "f1")]
     return (
-        ["task_id", "kind", "target", "fidelity", "strategy", "seed", "probes", "deformation"]
+        ["task_id", "kind", "target", "fidelity", "strategy", "gp", "seed", "probes"]
+        + ["deformation"]
         + ["status", "error", "probes_ok", "registration_rms_mm", "registration_residual_mm"]
         + ["registration_floor_mm", "registration_total_floor_mm", "registration_trusted"]
         + ["map_rmse_N_per_m", "map_iou", "map_f1"]

@@ -55,6 +55,7 @@ def _run_scenario(task, out, checkpoints, iou_target):
         progress=False,
         deformation=task.deformation,
         figures=False,
+        gp_hyperparameters=task.gp,
     )
     curve = _read_curve(os.path.join(out, "curve.csv"))
     n0 = summary["map"]["initial_design"]
@@ -104,6 +105,7 @@ def _run_dataset(task, out, checkpoints, iou_target):
         n_probes=task.probes - DATASET_INITIAL,
         seed=task.seed,
         log_path=log_path,
+        gp_hyperparameters=task.gp,
     )
     curve = [
         MapMetrics(

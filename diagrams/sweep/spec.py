@@ -6,7 +6,12 @@ import os
 from dataclasses import dataclass, field
 
 from diagrams.session import CHECKPOINTS, IOU_TARGET
-from systems.estimation.constants import DEFORMATIONS, FIDELITIES, STRATEGY_NAMES
+from systems.estimation.constants import (
+    DEFORMATIONS,
+    FIDELITIES,
+    GP_HYPERPARAMETERS,
+    STRATEGY_NAMES,
+)
 
 DATASET_INITIAL = 19  # the paper's initial design, also on recorded data
 DATASET_PROBES = 119
@@ -31,6 +36,7 @@ class SweepTask:
         probes: All probes, the initial design included (None: the
             scenario's own budget).
         deformation: The CMU's depth model.
+        gp: The GP's hyperparameters, "fixed" (the paper's) or "ml".
     """
 
     kind: str
@@ -40,6 +46,7 @@ class SweepTask:
     fidelity: str
     probes: int | None
     deformation: str = "affine"
+    gp: str = "fixed"
 
     @property
     def task_id(self):
@@ -48,8 +55,9 @@ class SweepTask:
         stem = os.path.splitext(os.path.basename(path))[0] or path
         target = f"{stem}-{name}" if name else stem
         budget = "default" if self.probes is None else str(self.probes)
+        gp = "" if self.gp == "fixed" else f"__gp{self.gp}"
         return (
-            f"{target}__{self.fidelity}__{self.strategy}__p{budget}__{self.deformation}"
+            f"{target}__{self.fidelity}__{self.strategy}{gp}__p{budget}__{self.deformation}"
             f"__s{self.seed}"
         )
 
@@ -66,8 +74,11 @@ class Sweep:
     scenarios: list[str] = field(default_factory=list)
     # Recorded datasets, replayed: names in the shared data folder, or paths.
     datasets: list[str] = field(default_factory=list)
-    # Strategies (ei, ucb, maxvar, uniform, grid).
+    # Strategies (systems.estimation.constants.STRATEGY_NAMES).
     strategies: list[str] = field(default_factory=list)
+    # The GP's hyperparameters, each strategy run with each: fixed (the
+    # paper's) and/or ml (maximum likelihood on a schedule).
+    gp: list[str] = field(default_factory=lambda: ["fixed"])
     # Seeds of the strategy's choices and the sensor noise (the file may
     # give a count N for 0 .. N-1).
     seeds: list[int] = field(default_factory=list)
@@ -90,11 +101,11 @@ class Sweep:
     def tasks(self):
         """Every combination, in a fixed order (the table's)."""
         budgets = self.probes or [None]
-        grid = list(itertools.product(budgets, self.strategies, self.seeds))
+        grid = list(itertools.product(budgets, self.strategies, self.gp, self.seeds))
         tasks = [
-            SweepTask("scenario", target, strategy, seed, fidelity, probes, self.deformation)
+            SweepTask("scenario", target, strategy, seed, fidelity, probes, self.deformation, gp)
             for target, fidelity in itertools.product(self.scenarios, self.fidelity)
-            for probes, strategy, seed in grid
+            for probes, strategy, gp, seed in grid
         ]
         tasks += [
             SweepTask(
@@ -105,9 +116,10 @@ class Sweep:
                 "replay",
                 DATASET_PROBES if probes is None else probes,
                 self.deformation,
+                gp,
             )
             for target in self.datasets
-            for probes, strategy, seed in grid
+            for probes, strategy, gp, seed in grid
         ]
         return tasks
 
@@ -189,6 +201,7 @@ def parse_sweep(data, source="sweep"):
         "datasets": names("datasets"),
         "strategies": names("strategies", STRATEGY_NAMES, required=True),
         "fidelity": names("fidelity", FIDELITIES) or ["quasistatic"],
+        "gp": names("gp", GP_HYPERPARAMETERS) or ["fixed"],
     }
     if not expanded["scenarios"] and not expanded["datasets"]:
         fail("scenarios", "the sweep names no scenario and no dataset: give one or both")

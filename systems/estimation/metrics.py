@@ -63,6 +63,10 @@ class MapMetrics:
         iou: Intersection over union of estimated and true stiff regions.
         precision, recall, f1: Of the estimated stiff region as a detector
             of the true one (per grid point).
+        stiff_region: Whether the ground truth has a stiff region at all
+            (some value above the threshold). Without one, IoU, precision,
+            recall and F1 are NaN: there is nothing to find, and finding
+            nothing is not a perfect score.
     """
 
     rmse: float
@@ -71,6 +75,7 @@ class MapMetrics:
     precision: float
     recall: float
     f1: float
+    stiff_region: bool = True
 
 
 def map_metrics(estimate, truth, threshold=None):
@@ -82,8 +87,10 @@ def map_metrics(estimate, truth, threshold=None):
             The same threshold is applied to both maps.
 
     Returns:
-        MapMetrics. Where a region is empty the ratio that divides by it is
-        defined as 1 if both are empty and 0 otherwise.
+        MapMetrics. Where the true stiff region is empty (the threshold at
+        or above the whole field: seen on recorded ex vivo sets) its IoU,
+        precision, recall and F1 are NaN and ``stiff_region`` is False;
+        where only the estimated region is empty, precision is 0.
     """
     estimate = np.asarray(estimate, dtype=float).reshape(-1)
     truth = np.asarray(truth, dtype=float).reshape(-1)
@@ -97,18 +104,22 @@ def map_metrics(estimate, truth, threshold=None):
     thr = stiff_threshold(truth) if threshold is None else float(threshold)
     est_stiff = estimate > thr
     true_stiff = truth > thr
+    rmse = float(np.sqrt(np.mean((estimate - truth) ** 2)))
+    if not true_stiff.any():
+        nan = float("nan")
+        return MapMetrics(rmse, thr, nan, nan, nan, nan, stiff_region=False)
     tp = np.count_nonzero(est_stiff & true_stiff)
     fp = np.count_nonzero(est_stiff & ~true_stiff)
     fn = np.count_nonzero(~est_stiff & true_stiff)
 
     def ratio(num, den):
-        return num / den if den else float(num == 0)
+        return num / den if den else 0.0
 
     precision = ratio(tp, tp + fp)
     recall = ratio(tp, tp + fn)
     f1 = ratio(2 * tp, 2 * tp + fp + fn)
     return MapMetrics(
-        rmse=float(np.sqrt(np.mean((estimate - truth) ** 2))),
+        rmse=rmse,
         threshold=thr,
         iou=float(ratio(tp, tp + fp + fn)),
         precision=float(precision),

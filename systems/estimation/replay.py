@@ -198,13 +198,14 @@ def replay(
     truth=None,
     log_path=None,
     progress=None,
+    gp_hyperparameters="fixed",
 ):
     """Replay BO-guided probing on a recorded dataset.
 
     Args:
         dataset: A ``ProbingDataset``.
-        strategy: A strategy name (``ei``, ``ucb``, ``maxvar``, ``uniform``,
-            ``grid``) or a ``ProbingStrategy``.
+        strategy: A strategy name (one of ``acquisition.STRATEGIES``) or a
+            ``ProbingStrategy``.
         n_initial: Probes of the initial design: the ROI's vertices and
             ``n_initial - vertices`` interior points (the paper: 19).
         n_probes: Probes chosen by the strategy after the initial design.
@@ -214,6 +215,8 @@ def replay(
         log_path: If given, the probe log written as the replay goes (each
             record's ``note`` names the slot it replays).
         progress: Called with each step's dict as it is made.
+        gp_hyperparameters: "fixed" (the paper's) or "ml" (maximum
+            likelihood on ``EstimatorConfig``'s schedule).
 
     Returns:
         ReplayResult.
@@ -245,7 +248,9 @@ def replay(
     if isinstance(strategy, str):
         kwargs = {"budget": n_probes} if strategy == "grid" else {}
         strategy = make_strategy(strategy, **kwargs)
-    config = EstimatorConfig(strategy=strategy.name, grid_n=grid_n)
+    config = EstimatorConfig(
+        strategy=strategy.name, grid_n=grid_n, gp_hyperparameters=gp_hyperparameters
+    )
     loop = PalpationLoop(
         truth.roi, config=config, seed=seed, n_initial=n_initial, strategy=strategy
     )
