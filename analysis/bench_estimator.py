@@ -4,9 +4,18 @@ One update after a new probe: GP add, EI over a 100 x 100 candidate grid (its
 argmax is the next target), and one CMU step (correspondence + Arun) over all
 probed points. The reference does the same with scikit-learn's
 GaussianProcessRegressor refitted on all probes (fixed kernel, optimizer=None)
-and its predict(return_std=True) on the grid. Run:
+and its predict(return_std=True) on the grid.
+
+Then each strategy's whole update in the palpation loop (``PalpationLoop``'s
+``next_target`` and ``observe``, the GP's maximum-likelihood refits on their
+schedule included, 100 x 100 candidates), per probe of a 119-probe
+synthetic session on the phantom: median, 90th percentile and maximum over
+the strategy's 100 probes. The registration is left out of these times
+(its multi-start runs every 20 probes and is timed by the session
+benchmarks): it is made once, at the 10th probe, and kept. Run:
 
     python -m analysis.bench_estimator [--sizes 20 119 500 2000] [--repeats 15]
+        [--strategies ei lse joint ei_plugin lse+ml]
 """
 
 import argparse
@@ -81,12 +90,45 @@ def reference(surface, grid, X, y, P, F, c, n, repeats):
     return float(np.median(times))
 
 
+def loop_update_times(surface, X_CR, roi, strategy, gp, n=119, seed=0):
+    """Seconds of next_target + observe for each strategy probe of an n-probe session."""
+    from systems.estimation.loop import EstimatorConfig, PalpationLoop
+
+    config = EstimatorConfig(strategy=strategy, grid_n=100, gp_hyperparameters=gp)
+    loop = PalpationLoop(roi, surface=surface, config=config, seed=seed)
+    rng = np.random.default_rng(seed)
+    register = loop._register
+    times = []
+    for k in range(n):
+        if loop.registration is not None:
+            loop._register = lambda: None  # kept from its first fit (see the docstring)
+        t0 = time.perf_counter()
+        target = loop.next_target()
+        t1 = time.perf_counter()
+        (record,) = simulate_probes(
+            surface, X_CR, target[None], artery_stiffness, rng=rng, first_id=k, **PAPER_NOISE
+        )
+        t2 = time.perf_counter()
+        loop.observe(record)
+        t3 = time.perf_counter()
+        if k >= 19:
+            times.append((t1 - t0) + (t3 - t2))
+    loop._register = register
+    return np.array(times)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[20, 119, 500, 2000])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--reference-repeats", type=int, default=3)
     parser.add_argument("--json", help="also write the table here")
+    parser.add_argument(
+        "--strategies",
+        nargs="*",
+        default=["ei", "ei_plugin", "lse", "joint", "ei_plugin+ml", "lse+ml"],
+        help="loop updates to time: a strategy, +ml for maximum-likelihood hyperparameters",
+    )
     args = parser.parse_args(argv)
 
     rng = np.random.default_rng(0)
@@ -119,6 +161,25 @@ def main(argv=None):
                 "ours_ms": t_ours * 1e3,
                 "sklearn_ms": t_ref * 1e3,
                 "speedup": t_ref / t_ours,
+            }
+        )
+    if args.strategies:
+        print(f"\nloop update per strategy probe, 19 + 100 probes ({len(grid)} candidates):")
+        print(f"{'strategy':>14} {'median ms':>10} {'p90 ms':>8} {'max ms':>8}  target")
+    for name in args.strategies:
+        strategy, _, gp = name.partition("+")
+        t = loop_update_times(surface, X_CR, roi, strategy, gp or "fixed") * 1e3
+        med = float(np.median(t))
+        print(
+            f"{name:>14} {med:>10.2f} {np.percentile(t, 90):>8.2f} {t.max():>8.1f}  "
+            f"median <= 10 ms: {'met' if med <= 10 else 'MISSED'}"
+        )
+        rows.append(
+            {
+                "loop_strategy": name,
+                "median_ms": med,
+                "p90_ms": float(np.percentile(t, 90)),
+                "max_ms": float(t.max()),
             }
         )
     if args.json:

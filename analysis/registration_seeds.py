@@ -43,6 +43,7 @@ def one_session(args):
         "seed": seed,
         "registration_rms_mm": summary["registration_rms_mm"],
         "floor_rms_mm": u.get("floor_rms_mm"),
+        "total_floor_rms_mm": u.get("total_floor_rms_mm"),
         "residual_rms_mm": u.get("residual_rms_mm"),
         "condition_number": summary["registration_condition_number"],
         "trusted": u.get("trusted"),
@@ -54,18 +55,21 @@ def one_session(args):
 def table(rows):
     lines = [
         "| method | runs | mean RMS (mm) | median | 90th pct | max | mean floor (mm) "
-        "| median RMS/floor | untrusted | wall s/session |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| median RMS/floor | mean total floor (mm) | median RMS/total floor "
+        "| untrusted | wall s/session |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         rs = [r for r in rows if r["method"] == method and r["registration_rms_mm"] is not None]
         rms = np.array([r["registration_rms_mm"] for r in rs])
         floor = np.array([r["floor_rms_mm"] for r in rs])
+        total = np.array([r["total_floor_rms_mm"] for r in rs])
         untrusted = sum(not r["trusted"] for r in rs)
         lines.append(
             f"| {method} | {len(rs)} | {rms.mean():.2f} | {np.median(rms):.2f} "
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {floor.mean():.2f} "
-            f"| {np.median(rms / floor):.2f} | {untrusted} "
+            f"| {np.median(rms / floor):.2f} | {total.mean():.2f} "
+            f"| {np.median(rms / total):.2f} | {untrusted} "
             f"| {np.mean([r['wall_s'] for r in rs]):.1f} |"
         )
     return "\n".join(lines)
