@@ -58,6 +58,10 @@ PAPER_CMU = {
 RMS_TARGET_MM = 0.5
 # The stiff region found (IoU >= 0.8) within this many probes after the design.
 PROBES_TARGET = 60
+# Issue 16's target: the best strategy finds it within this many strategy
+# probes on the mean, in at least this share of the runs.
+BEST_PROBES_TARGET = 40
+BEST_RUNS_TARGET = 0.9
 # The strategy statistics: a sweep's table (analysis/sweep_report.py) here.
 STRATEGIES_DIR = "strategies"
 STRATEGIES_COMMAND = (
@@ -244,7 +248,9 @@ def figure_8(path, log_path):
 
 
 def strategy_section(folder):
-    """The report's strategy statistics, from the sweep table in ``folder`` (if there)."""
+    """The report's strategy statistics, from the sweep table in ``folder`` (if
+    there), beside the maximum-likelihood sweep's (``folder``_ml) and the
+    registration at a checkpoint (``registration_at_*.md``) where they are."""
     table_md = os.path.join(folder, "table.md")
     table_json = os.path.join(folder, "table.json")
     lines = ["", "## Strategy statistics over seeds", ""]
@@ -256,46 +262,84 @@ def strategy_section(folder):
         groups = json.load(f)
     runs = sum(g["runs"] for g in groups)
     failed = sum(g["failed"] for g in groups)
+    strategies = list(dict.fromkeys(g["strategy"] for g in groups))
+    targets = list(dict.fromkeys(g["target"] for g in groups))
     lines += [
-        f"{runs} runs ({failed} failed) of `analysis/sweeps/strategies.yaml`: five strategies on",
-        "the four scenarios (quasistatic fidelity) and replayed on the two recorded probing",
-        "sets, 20 seeds each, 19 + 100 probes. Mean [95% Student-t interval] over the seeds;",
-        "@N is after N strategy probes past the 19-probe design. The seed drives the",
-        "strategy's random choices and the sensor noise (Example 2's); a deterministic",
-        "strategy on a noise-free scenario gives one run for every seed (no interval). The",
-        "recorded sets have no true pose: no registration RMS. Made by",
+        f"{runs} runs ({failed} failed) of `analysis/sweeps/strategies.yaml`: "
+        f"{len(strategies)} strategies ({', '.join(strategies)}) on {len(targets)} "
+        "scenarios and recorded sets (the scenarios in the quasistatic fidelity, the sets",
+        "replayed), 19 + 100 probes. Mean [95% Student-t interval] over the seeds; @N is after",
+        "N strategy probes past the 19-probe design. The seed drives the strategy's random",
+        "choices and the sensor noise (Example 2's); a deterministic strategy on a noise-free",
+        "scenario or a replay gives one run for every seed (no interval). The recorded sets",
+        "have no true pose: no registration RMS. Made by",
         f"`{STRATEGIES_COMMAND}`; the curves are `{STRATEGIES_DIR}/curves.png`.",
-        "The committed results file was made at commit 6325b7d, with TetGen meshes of the",
-        "tissue (before fTetWild became the default mesher, which makes the generated organs",
-        "softer and their maps slower to find): rerun the command for the default's.",
         "",
         table,
         "",
-        f"Against the target (EI finds the stiff region, IoU 0.8, within {PROBES_TARGET} probes",
-        "after the design; the paper used 100):",
+        f"Against the target (the best strategy reaches IoU 0.8 within {BEST_PROBES_TARGET} "
+        f"strategy probes on the mean, in at least {BEST_RUNS_TARGET:.0%} of the runs; the",
+        f"paper's EI beside it, against the reproduction's {PROBES_TARGET}):",
         "",
     ]
     key = next(k for k in groups[0] if k.startswith("probes_to_iou_"))
-    for g in groups:
-        if g["strategy"] != "ei":
-            continue
-        m, lo, hi = g[key]
-        reached = f"{g['reached']}/{g['ok']} runs reached it"
-        if g["reached"] == 0:
-            lines.append(f"- {g['target']}: not reached within 100 probes ({reached}).")
-            continue
-        if g["reached"] < g["ok"]:
-            verdict = f"missed: {g['ok'] - g['reached']} runs never reached it"
-        elif m > PROBES_TARGET:
-            verdict = f"missed by {m - PROBES_TARGET:.1f} probes on the mean"
-        elif hi > PROBES_TARGET:
-            verdict = "met on the mean; the interval reaches past it"
+    for target in targets:
+        mine = [g for g in groups if g["target"] == target]
+        lines.append(_best_strategy_line(target, mine, key))
+    for extra in sorted(os.listdir(folder)):
+        if extra.startswith("registration_at_") and extra.endswith(".md"):
+            with open(os.path.join(folder, extra)) as f:
+                lines += ["", f.read().strip()]
+    ml = folder.rstrip(os.sep) + "_ml"
+    if os.path.exists(os.path.join(ml, "table.md")):
+        with open(os.path.join(ml, "table.md")) as f:
+            lines += [
+                "",
+                "The same with the GP's hyperparameters by maximum likelihood "
+                f"(`analysis/sweeps/strategies_ml.yaml`, `{os.path.basename(ml)}/`):",
+                "",
+                f.read().strip(),
+            ]
+    return lines
+
+
+def _best_strategy_line(target, groups, key):
+    def reached(g):
+        return g["ok"] and g["reached"] >= BEST_RUNS_TARGET * g["ok"]
+
+    if not any(g.get("stiff_region", True) for g in groups):
+        return f"- {target}: no stiff region in its ground truth: nothing to find."
+    # The best: the fewest probes on the mean among the strategies that reach
+    # the IoU often enough, else the one that reaches it most often.
+    often = [g for g in groups if reached(g)]
+    if often:
+        best = min(often, key=lambda g: g[key][0])
+    else:
+        best = max(groups, key=lambda g: (g["reached"], -np.nan_to_num(g[key][0], nan=1e9)))
+    m, lo, hi = best[key]
+    runs = f"{best['reached']}/{best['ok']} runs reached it"
+    if best["reached"] == 0:
+        line = f"- {target}: no strategy reached it within 100 probes ({runs}): missed"
+    else:
+        if not reached(best):
+            verdict = f"missed: only {best['reached']} of {best['ok']} runs reached it"
+        elif m > BEST_PROBES_TARGET:
+            verdict = f"missed by {m - BEST_PROBES_TARGET:.1f} probes on the mean"
         else:
             verdict = "met"
-        lines.append(
-            f"- {g['target']}: {m:.1f} probes [{lo:.1f}, {hi:.1f}], {reached}: {verdict}."
+        line = (
+            f"- {target}: {m:.1f} probes [{lo:.1f}, {hi:.1f}] with {best['strategy']}, "
+            f"{runs}: {verdict}"
         )
-    return lines
+    ei = next((g for g in groups if g["strategy"] == "ei"), None)
+    if ei is not None and ei is not best:
+        em = ei[key][0]
+        line += (
+            f"; the paper's EI {em:.1f} probes ({ei['reached']}/{ei['ok']})"
+            if ei["reached"]
+            else f"; the paper's EI never ({ei['reached']}/{ei['ok']})"
+        )
+    return line + "."
 
 
 def _example2_tail(summaries):

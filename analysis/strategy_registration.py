@@ -1,0 +1,122 @@
+"""The registration each strategy's probes allow at a checkpoint, from a sweep's logs.
+
+For every simulated run of a strategy sweep (``palpate sweep``; its run
+folders keep each session's probe log), the first 19 + N probes are
+registered again with the robust method from the paper's guess, as the
+session's estimator does at its full multi-starts, and scored against the
+seed's true pose over those probes' points (the paper's Table II RMS). Per
+scenario and strategy: the mean RMS, its ratio to the best strategy's
+there, and the IoU at the same checkpoint from the results file. This is
+the joint strategy's test (issue 16): its registration within 1.2x of the
+best strategy's and its IoU within 0.05 of the best map strategy's.
+
+    python -m analysis.strategy_registration results/sweeps/strategies/results.csv \\
+        [--at 60] [--workers 2] [--out analysis/paper/strategies]
+"""
+
+import argparse
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from diagrams.sweep.report import label_strategies
+from diagrams.sweep.results import read_results
+
+
+def register_prefix(task):
+    """(row key, RMS mm or None, error) of one run's first ``n`` probes."""
+    key, target, seed, log, n = task
+    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
+    from systems.estimation.errors import RegistrationError
+    from systems.estimation.loop import distinct, is_usable
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.probe_log import read_probe_log
+    from systems.estimation.registration import register
+    from systems.estimation.surface import SurfaceModel
+
+    scenario = realize_pose(load_scenario(target), seed)
+    records = distinct([r for r in read_probe_log(log)[:n] if is_usable(r)])
+    surface = SurfaceModel(organ_mesh(scenario))
+    try:
+        result = register(surface, records)
+    except RegistrationError as err:
+        return key, None, str(err)
+    points = np.vstack([r.positions for r in records])
+    return key, registration_rms(result.transform, X_CR(scenario), points) * 1e3, None
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", help="a strategy sweep's results.csv")
+    parser.add_argument("--at", type=int, default=60, help="strategy probes after the design")
+    parser.add_argument("--initial", type=int, default=19)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", help="where to write registration_at_N.md (default: beside)")
+    args = parser.parse_args(argv)
+    root = os.path.dirname(os.path.abspath(args.results))
+    rows = [
+        r
+        for r in label_strategies(read_results(args.results))
+        if r["kind"] == "scenario" and r["status"] == "ok"
+    ]
+    if not rows:
+        parser.error(f"{args.results} holds no finished simulated run")
+    n = args.initial + args.at
+    tasks = [
+        (
+            r["task_id"],
+            r["target"],
+            int(r["seed"]),
+            os.path.join(root, r["out_dir"], "probes.csv"),
+            n,
+        )
+        for r in rows
+    ]
+    with ProcessPoolExecutor(args.workers) as pool:
+        found = {key: (rms, err) for key, rms, err in pool.map(register_prefix, tasks)}
+    groups = {}
+    for r in rows:
+        rms, _ = found[r["task_id"]]
+        iou = r.get(f"iou_at_{args.at}", "")
+        g = groups.setdefault((r["target"], r["strategy"]), {"rms": [], "iou": [], "failed": 0})
+        if rms is None:
+            g["failed"] += 1
+        else:
+            g["rms"].append(rms)
+        if iou != "":
+            g["iou"].append(float(iou))
+    lines = [
+        f"Registration (robust, from the paper's guess) on the first {args.initial} + "
+        f"{args.at} probes of each run, against the true pose; IoU at the same "
+        f"checkpoint. From {args.results}.",
+        "",
+        "| scenario | strategy | runs | mean RMS (mm) | median | x best strategy's mean "
+        f"| IoU@{args.at} | IoU - best | failed |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for target in dict.fromkeys(t for t, _ in groups):
+        mine = {s: g for (t, s), g in groups.items() if t == target}
+        best_rms = min(np.mean(g["rms"]) for g in mine.values() if g["rms"])
+        best_iou = max(np.mean(g["iou"]) for g in mine.values() if g["iou"])
+        for strategy, g in mine.items():
+            rms = np.mean(g["rms"]) if g["rms"] else np.nan
+            iou = np.mean(g["iou"]) if g["iou"] else np.nan
+            lines.append(
+                f"| {target} | {strategy} | {len(g['rms'])} | {rms:.3f} "
+                f"| {np.median(g['rms']) if g['rms'] else np.nan:.3f} | {rms / best_rms:.2f} "
+                f"| {iou:.2f} | {iou - best_iou:+.2f} | {g['failed']} |"
+            )
+    text = "\n".join(lines)
+    print(text)
+    out = args.out or root
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, f"registration_at_{args.at}.md")
+    with open(path, "w") as f:
+        f.write(text + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
