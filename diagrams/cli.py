@@ -16,6 +16,7 @@ from systems.estimation.constants import (
     DEFAULT_MAX_MISALIGNMENT_M,
     DEFORMATIONS,
     FIDELITIES,
+    GP_HYPERPARAMETERS,
     MM,
     REGISTRATION_METHODS,
     STRATEGY_NAMES,
@@ -268,6 +269,7 @@ def cmd_replay(args):
             truth=truth,
             log_path=log_path,
             progress=progress,
+            gp_hyperparameters=args.gp,
         )
     finally:
         bar.close()
@@ -321,6 +323,7 @@ def _replay_summary(args, dataset, result, t_load):
         "dataset": dataset.name,
         "source": dataset.source,
         "strategy": result.strategy,
+        "gp_hyperparameters": args.gp,
         "seed": args.seed,
         "initial": args.initial,
         "probes": args.probes,
@@ -599,6 +602,13 @@ def make_parser():
         help="probes chosen by the strategy after the initial design",
     )
     rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument(
+        "--gp",
+        default="fixed",
+        choices=GP_HYPERPARAMETERS,
+        help="the GP's hyperparameters: the paper's fixed ones, or maximum likelihood "
+        "refitted every 10 observations",
+    )
     rep.add_argument(
         "--grid-n",
         type=int,
