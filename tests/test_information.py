@@ -65,5 +65,9 @@ def test_a_probe_that_observes_what_the_touches_do_not_is_worth_most(phantom):
     for criterion in ("rms", "logdet"):
         g = probe_information_gain(phantom, info, candidates, criterion=criterion)
         assert g[1] > 3 * g[0] > 0 and g[2] == 0
+    # A flank steeper than the gate is left out (it would add nothing): the
+    # centre is 23 deg from +z of R here, the flank 40 deg.
+    steep = probe_information_gain(phantom, info, candidates, max_normal_angle_deg=30.0)
+    assert steep[0] > 0 and steep[1] == 0
     with pytest.raises(ValueError, match="criterion 'aopt'"):
         probe_information_gain(phantom, info, candidates, criterion="aopt")

@@ -25,10 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from systems.estimation.point_to_plane import pose_jacobian
+from systems.estimation.point_to_plane import ProbeGates, pose_jacobian
 from systems.estimation.pose import invert, transform_points
 
 _DOWN = np.array([0.0, 0.0, -1.0])
+DEFAULT_MAX_NORMAL_ANGLE_DEG = ProbeGates().max_normal_angle_deg
 
 
 @dataclass(frozen=True)
@@ -122,18 +123,30 @@ def predicted_touches(surface, X_CR, xy):
     return surface.raycast(origins, directions)
 
 
-def probe_information_gain(surface, information, xy, criterion="rms"):
-    """What a probe at each (x, y) in R would add to the registration; 0 off the organ.
+def probe_information_gain(
+    surface, information, xy, criterion="rms", max_normal_angle_deg=DEFAULT_MAX_NORMAL_ANGLE_DEG
+):
+    """What a probe at each (x, y) in R would add to the registration.
+
+    0 off the organ, and where the predicted normal is further than
+    ``max_normal_angle_deg`` from the press direction (+z of R): the
+    registration's gate leaves such a probe out (``ProbeGates``), so it
+    would add nothing.
 
     Args:
         criterion: ``rms``, the fraction of the predicted mean-square error
             over the touches it removes (``PoseInformation.rms_reduction``),
             or ``logdet``, the log-determinant increase of the information
             in nats (``PoseInformation.gain``, D-optimality).
+        max_normal_angle_deg: The steepest predicted touch that counts, deg.
     """
     if criterion not in ("rms", "logdet"):
         raise ValueError(f"criterion {criterion!r} is not one of rms, logdet")
     points, normals, hit = predicted_touches(surface, information.transform, xy)
+    if hit.any():
+        up_C = information.transform[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        cos = np.where(hit, normals @ up_C, -1.0)
+        hit &= cos >= np.cos(np.radians(max_normal_angle_deg))
     gain = np.zeros(len(hit))
     if hit.any():
         f = information.rms_reduction if criterion == "rms" else information.gain
