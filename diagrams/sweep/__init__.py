@@ -20,7 +20,8 @@ A sweep file (YAML)::
     name: strategies                # optional, for the report
     scenarios: [multimodal, silicone_artery]   # ``palpate scenarios``
     datasets: [whole_region_model_v2]          # recorded sets, replayed
-    strategies: [ei, ucb, maxvar, uniform, grid]
+    strategies: [ei, lse, joint, ucb, maxvar, uniform, grid]
+    gp: [fixed, ml]                 # the GP's hyperparameters (default fixed)
     seeds: 20                       # 0 .. 19; or a list: [0, 4, 7]
     fidelity: quasistatic           # or dynamic, or a list of both
     probes: 119                     # all probes, design included (default:
