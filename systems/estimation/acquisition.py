@@ -298,13 +298,11 @@ class JointStrategy(ProbingStrategy):
     rms_reduction``, I-optimal design). Before there is a registration
     (``context.pose_gain`` None) every probe is the map's.
 
-    Why a ratio and not a weighted score: on the phantom at the paper's
-    noise (14 seeds, 60 strategy probes, synthetic probing), a weighted sum
-    of the normalized map and pose scores over the map's best 64
-    candidates changed neither the registration nor the map (RMS 0.29
-    against the level set's 0.30 mm), while every other probe for the pose
-    took the RMS from 0.32 to 0.27 mm at an IoU of 0.91 against 0.92, and
-    every probe for the pose to 0.20 mm at an IoU of 0.56.
+    The share is the trade-off, stated in probes. What each share costs the
+    map and buys the registration, on synthetic probing of the phantom at
+    the paper's noise: ``python -m analysis.joint_tradeoff``
+    (``analysis/strategies/joint_tradeoff.md``); in the simulated sessions:
+    the strategy sweep (``analysis/sweeps/strategies.yaml``).
 
     Args:
         map_strategy: The map's strategy (default ``LevelSetEstimation()``).
