@@ -5,7 +5,7 @@ on the phantom at the paper's Table II pose, probed by the linear
 local-deformation model with Example 2's noise
 (``systems.estimation.synthetic``), over seeds: the level set alone (lse),
 the joint strategy with a share of the probes for the registration
-(``JointStrategy(pose_fraction=...)``, 0.5 is the default), and every probe
+(``JointStrategy(pose_fraction=...)``, 0.25 is the default), and every probe
 for the registration (fraction 1). Printed per variant: the registration
 RMS at the end over a fixed set of points (the surface under a 20 x 20
 grid of the ROI, so that the variants are scored on the same points, not

@@ -4,7 +4,7 @@
 #   palpate sweep analysis/sweeps/strategies.yaml --out results/sweeps/strategies
 #   python -m analysis.sweep_report results/sweeps/strategies/results.csv
 # The paper's EI (ei), EI on the best posterior mean (ei_plugin), level-set
-# estimation of the stiff region (lse), lse sharing every other probe with
+# estimation of the stiff region (lse), lse sharing every fourth probe with
 # the registration (joint; on recorded data, with no CAD model, it is lse),
 # UCB, maximum variance, uniform sampling and the raster (grid). The same
 # with maximum-likelihood GP hyperparameters: strategies_ml.yaml.

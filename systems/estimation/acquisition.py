@@ -289,7 +289,7 @@ class JointStrategy(ProbingStrategy):
     """Probes shared between the map and the registration, at a stated ratio.
 
     A fraction ``pose_fraction`` of the strategy's probes go to the
-    registration, spread evenly (0.5: every other one); the rest to the map
+    registration, spread evenly (0.25: every fourth); the rest to the map
     (``map_strategy``, level-set estimation by default). A registration
     probe goes where a touch would lower the predicted registration error
     the most: the fraction of the mean-square error over the touches so far
@@ -306,7 +306,11 @@ class JointStrategy(ProbingStrategy):
 
     Args:
         map_strategy: The map's strategy (default ``LevelSetEstimation()``).
-        pose_fraction: The share of the probes for the registration, in [0, 1].
+        pose_fraction: The share of the probes for the registration, in [0, 1]
+            (0.25: in ``analysis.joint_tradeoff`` a quarter lowered the
+            registration error as much as half did, at less cost to the map;
+            in the strategy sweep half cost the multimodal scenario's map
+            0.11 of IoU at 60 probes against the level set's).
         max_pose_candidates: The pose's gain, smooth over the organ, is
             evaluated on at most this many candidates (every k-th of the
             pool; each is a ray cast on the CAD model).
@@ -314,7 +318,7 @@ class JointStrategy(ProbingStrategy):
 
     name = "joint"
 
-    def __init__(self, map_strategy=None, pose_fraction=0.5, max_pose_candidates=1000):
+    def __init__(self, map_strategy=None, pose_fraction=0.25, max_pose_candidates=1000):
         if not 0 <= pose_fraction <= 1:
             raise ValueError(f"pose_fraction {pose_fraction} must be in [0, 1]")
         if max_pose_candidates < 1:

@@ -55,7 +55,7 @@ class EstimatorConfig:
     # The probing strategy after the initial design (systems.estimation.
     # acquisition.STRATEGIES): ei (the paper's), ei_plugin (EI on the best
     # posterior mean), lse (level-set estimation of the stiff region), joint
-    # (lse, with every other probe where it helps the registration most), ucb,
+    # (lse, with every fourth probe where it helps the registration most), ucb,
     # maxvar, uniform or grid.
     strategy: str = "ei"
     # Candidate grid points along each side of the ROI's bounding box.
