@@ -123,8 +123,10 @@ def _one_session(task):
     # The session's own log (written as it is made), for re-registering later
     # without simulating again (--from-logs).
     path = None if logs is None else log_path(logs, name, noise, seed)
+    # The paper's EI, whatever the toolkit's default strategy: the benchmark
+    # measures the registration of the paper's probing.
     station = MakePalpationStation(
-        scenario, fidelity="quasistatic", seed=seed, organ_C=mesh, log_path=path
+        scenario, fidelity="quasistatic", strategy="ei", seed=seed, organ_C=mesh, log_path=path
     )
     records, estimate, _ = RunPalpation(station, n)
     wall = time.perf_counter() - t0

@@ -30,6 +30,7 @@ def one_session(args):
         summary, _ = run_session(
             scenario,
             fidelity="quasistatic",
+            strategy="ei",  # the paper's, whatever the toolkit's default
             seed=seed,
             out=out,
             progress=False,
