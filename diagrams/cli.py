@@ -429,6 +429,7 @@ def cmd_run(args):
             meshcat_html=args.meshcat_html,
             deformation=args.deformation,
             registration=args.registration,
+            meshcat_host=args.meshcat_host,
         )
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
@@ -668,6 +669,13 @@ def make_parser():
         "--meshcat-html",
         metavar="FILE",
         help="write a self-contained meshcat recording of the session to FILE",
+    )
+    run.add_argument(
+        "--meshcat-host",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="the interface Meshcat listens on while it records (default 127.0.0.1, "
+        "this machine only; '*' for every interface)",
     )
     run.set_defaults(func=cmd_run)
 

@@ -14,12 +14,29 @@ from pydrake.math import RigidTransform
 
 from systems.estimation.pose import invert
 
+# Where Meshcat listens: this machine only. Drake's own default is every
+# interface ("*", though its log line says localhost): anyone on the
+# network could then watch, and drive, the scene.
+DEFAULT_MESHCAT_HOST = "127.0.0.1"
+
 MAP_PATH = "/palpation/stiffness_map"
 # The organ's own drawing (MeshcatVisualizer's path for the world-fixed
 # visual "organ_visual"): hidden when the map is shown on the same surface.
 ORGAN_VISUAL_PATH = "/drake/visualizer/organ_visual"
 PROBES_PATH = "/palpation/probes"
 _GRAY = np.array([0.75, 0.72, 0.70])
+
+
+def make_meshcat(host=DEFAULT_MESHCAT_HOST):
+    """A Meshcat server listening on ``host`` only (default: loopback).
+
+    Args:
+        host: The interface to listen on: "127.0.0.1" (this machine),
+            "*" (every interface) or an address of this machine.
+    """
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    return Meshcat(MeshcatParams(host=host))
 
 
 def stiffness_colours(values, vmin, vmax, cmap="viridis"):

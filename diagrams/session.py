@@ -77,6 +77,7 @@ def run_session(
     registration=None,
     figures=True,
     gp_hyperparameters=None,
+    meshcat_host=None,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
@@ -97,6 +98,8 @@ def run_session(
             ground truth (CSV); a sweep's runs go without.
         gp_hyperparameters: "fixed" or "ml" (None: the scenario's,
             ``estimator.gp_hyperparameters``).
+        meshcat_host: The interface the recording's Meshcat listens on
+            (None: 127.0.0.1, this machine only; "*": every interface).
 
     Returns:
         (summary dict, as written to summary.json; list of what was written).
@@ -135,12 +138,10 @@ def run_session(
         os.remove(log_path)  # a new run's outputs replace the last run's in --out
     meshcat = None
     if meshcat_html:
-        from pydrake.geometry import Meshcat
-
-        from diagrams.recording import look_at_organ
+        from diagrams.recording import DEFAULT_MESHCAT_HOST, look_at_organ, make_meshcat
         from models.scenarios import X_WC
 
-        meshcat = Meshcat()
+        meshcat = make_meshcat(meshcat_host or DEFAULT_MESHCAT_HOST)
         look_at_organ(meshcat, X_WC(scenario)[:3, 3])
     t0 = time.perf_counter()
     _, mesh, probe, truth = scenario_world(scenario_name, seed)

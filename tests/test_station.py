@@ -172,3 +172,40 @@ def test_the_prober_waits_for_the_estimator_to_take_in_each_record():
     assert [r.probe_id for r in estimate["records"]] == list(range(6))
     # Each probe waited for the estimator's next update.
     assert simulator.get_context().get_time() >= 6 * 0.12 - 1e-9
+
+
+def _non_loopback_ipv4():
+    """An IPv4 address of this machine that is not loopback, or None."""
+    import socket
+
+    found = set()
+    try:
+        found |= {i[4][0] for i in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET)}
+    except OSError:
+        pass
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.connect(("10.255.255.255", 1))  # no packet is sent: it picks the route's address
+        found.add(s.getsockname()[0])
+    except OSError:
+        pass
+    finally:
+        s.close()
+    return next((ip for ip in sorted(found) if not ip.startswith("127.")), None)
+
+
+def test_meshcat_listens_on_this_machine_only():
+    import socket
+
+    from diagrams.recording import make_meshcat
+
+    ip = _non_loopback_ipv4()
+    if ip is None:
+        pytest.skip("this machine has no non-loopback IPv4 address to try")
+    meshcat = make_meshcat()
+    port = meshcat.port()
+    with socket.create_connection(("127.0.0.1", port), timeout=2):
+        pass
+    with pytest.raises(OSError):
+        socket.create_connection((ip, port), timeout=2).close()
+    assert "127.0.0.1" in meshcat.web_url()
