@@ -23,6 +23,24 @@ from systems.estimation.constants import (
 )
 
 
+def _int_at_least(minimum, what):
+    """An argparse type: an integer of at least ``minimum`` (exit 2 naming it otherwise)."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer ({what})") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is below {minimum} ({what})")
+        return value
+
+    return parse
+
+
+_SEED = _int_at_least(0, "a seed is a non-negative integer")
+
+
 def _register_result_json(result, mesh_path, probes_path):
     from systems.estimation.pose import pose_parameters_mm_deg
 
@@ -231,6 +249,17 @@ def cmd_convert(args):
     from systems.estimation.probe_log import write_probe_log
     from systems.estimation.probing_data import load_probing_data
 
+    if (
+        os.path.exists(args.output)
+        and os.path.exists(args.input)
+        and os.path.samefile(args.input, args.output)
+    ):
+        print(
+            f"palpate convert: error: {args.output} is the input itself: name another "
+            "file for the probe log",
+            file=sys.stderr,
+        )
+        return 2
     dataset = load_probing_data(args.input)
     print(dataset.report(every_probe=not args.quiet))
     write_probe_log(args.output, dataset.records)
@@ -564,9 +593,14 @@ def make_parser():
         "(the estimation core alone, no Drake)",
     )
     demo.add_argument("--out", default="results/demo", help="output folder")
-    demo.add_argument("--probes", type=int, default=119, help="probe budget (default 119)")
+    demo.add_argument(
+        "--probes",
+        type=_int_at_least(1, "the probe budget"),
+        default=119,
+        help="probe budget (default 119)",
+    )
     demo.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=_SEED, default=0)
     demo.add_argument(
         "--noise",
         choices=["paper", "none"],
@@ -592,17 +626,17 @@ def make_parser():
     rep.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
     rep.add_argument(
         "--initial",
-        type=int,
+        type=_int_at_least(3, "the initial design needs the ROI's vertices, at least 3"),
         default=19,
         help="initial-design probes: the ROI's vertices, then interior points",
     )
     rep.add_argument(
         "--probes",
-        type=int,
+        type=_int_at_least(0, "probes chosen by the strategy"),
         default=100,
         help="probes chosen by the strategy after the initial design",
     )
-    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--seed", type=_SEED, default=0)
     rep.add_argument(
         "--gp",
         default="fixed",
@@ -612,7 +646,7 @@ def make_parser():
     )
     rep.add_argument(
         "--grid-n",
-        type=int,
+        type=_int_at_least(2, "grid points per side of the ROI's box"),
         default=100,
         help="candidate and ground-truth grid points per side of the ROI's box",
     )
@@ -636,7 +670,7 @@ def make_parser():
     )
     run.add_argument(
         "--probes",
-        type=int,
+        type=_int_at_least(1, "the probe budget"),
         default=None,
         help="probe budget (default: the scenario's, 19 + 100 or 19 + 60)",
     )
@@ -645,7 +679,7 @@ def make_parser():
         choices=STRATEGY_NAMES,
         help="default: the scenario's estimator.strategy (the package's: ei)",
     )
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=_SEED, default=0)
     run.add_argument(
         "--fidelity",
         choices=FIDELITIES,

@@ -93,3 +93,38 @@ def test_demo_runs_end_to_end(tmp_path, strategy):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["registration_rms_mm"] < 0.1
     assert (tmp_path / "probes.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["demo", "--seed", "-1"], "--seed: -1 is below 0"),
+        (["demo", "--probes", "0"], "--probes: 0 is below 1"),
+        (["run", "silicone_artery", "--seed", "-1"], "--seed: -1 is below 0"),
+        (["run", "silicone_artery", "--probes", "many"], "--probes: 'many' is not an integer"),
+        (["replay", "x.mat", "--seed", "-1"], "--seed: -1 is below 0"),
+        (["replay", "x.mat", "--grid-n", "1"], "--grid-n: 1 is below 2"),
+        (["replay", "x.mat", "--initial", "2"], "--initial: 2 is below 3"),
+    ],
+)
+def test_a_bad_number_exits_2_before_anything_is_touched(tmp_path, capsys, args, message):
+    # Issue 17, item 1: a rerun with a bad flag deleted the last run's probe log.
+    out = tmp_path / "run"
+    out.mkdir()
+    log = out / "probes.csv"
+    log.write_text("the last run's log\n")
+    with pytest.raises(SystemExit) as exit_:
+        main([*args, "--out", str(out)])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert log.read_text() == "the last run's log\n"
+    assert sorted(p.name for p in out.iterdir()) == ["probes.csv"]
+
+
+def test_convert_refuses_to_write_over_its_input(tmp_path, capsys):
+    # Issue 17, item 2: convert X.mat X.mat overwrote its input and exited 0.
+    mat = tmp_path / "data.mat"
+    mat.write_bytes(b"MATLAB 5.0 MAT-file: not really, and never read")
+    assert main(["convert", str(mat), str(mat)]) == 2
+    assert "is the input itself" in capsys.readouterr().err
+    assert mat.read_bytes().startswith(b"MATLAB 5.0")
