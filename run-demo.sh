@@ -4,5 +4,5 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 scripts/ensure-venv.sh
-.venv/bin/palpate run silicone_artery --probes 30 --out results/run \
+.venv/bin/palpate run silicone_artery --probes 30 --out results/run --overwrite \
     --meshcat-html results/run/recording.html "$@"

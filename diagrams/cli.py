@@ -602,6 +602,11 @@ def make_parser():
     demo.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
     demo.add_argument("--seed", type=_SEED, default=0)
     demo.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the probe log an earlier run left in --out (kept otherwise)",
+    )
+    demo.add_argument(
         "--noise",
         choices=["paper", "none"],
         default="paper",
@@ -637,6 +642,11 @@ def make_parser():
         help="probes chosen by the strategy after the initial design",
     )
     rep.add_argument("--seed", type=_SEED, default=0)
+    rep.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the probe log an earlier run left in --out (kept otherwise)",
+    )
     rep.add_argument(
         "--gp",
         default="fixed",
@@ -680,6 +690,11 @@ def make_parser():
         help="default: the scenario's estimator.strategy (the package's: ei)",
     )
     run.add_argument("--seed", type=_SEED, default=0)
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the probe log an earlier run left in --out (kept otherwise)",
+    )
     run.add_argument(
         "--fidelity",
         choices=FIDELITIES,
@@ -738,6 +753,46 @@ def make_parser():
     return parser
 
 
+def _check_outputs(args):
+    """What is wrong with where a run would write, before it runs (None: nothing).
+
+    A run's folder must be a folder it can write in, and an earlier run's
+    probe log there is kept unless ``--overwrite`` says otherwise.
+    """
+    out = getattr(args, "out", None)
+    if out is None or args.command not in ("demo", "run", "replay"):
+        return None
+    if os.path.exists(out) and not os.path.isdir(out):
+        return f"--out {out} is a file, not a folder: give a folder for the results"
+    log = os.path.join(out, "probes.csv")
+    if os.path.exists(log) and not args.overwrite:
+        return (
+            f"{log} holds an earlier run's probe log: pass --overwrite to replace it, "
+            "or give another --out"
+        )
+    if os.path.isdir(log):
+        return f"{log} is a folder, where the probe log would be written: remove it"
+    parent = out
+    while parent and not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if parent and not os.path.isdir(parent):
+        return f"--out {out}: {parent} is a file, not a folder"
+    if not os.access(parent or ".", os.W_OK | os.X_OK):
+        return f"cannot write in {parent or '.'} (for --out {out}): choose a writable folder"
+    html = getattr(args, "meshcat_html", None)
+    if html:
+        if os.path.isdir(html):
+            return f"--meshcat-html {html} is a folder: name the HTML file to write"
+        folder = os.path.dirname(os.path.abspath(html))
+        while not os.path.exists(folder):
+            folder = os.path.dirname(folder)
+        if not os.path.isdir(folder):
+            return f"--meshcat-html {html}: {folder} is a file, not a folder"
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"--meshcat-html {html}: cannot write in {folder}"
+    return None
+
+
 def main(argv=None):
     from diagrams.sweep import SweepError
     from models.errors import ScenarioError
@@ -747,6 +802,10 @@ def main(argv=None):
     from systems.estimation.replay import ReplayError
 
     args = make_parser().parse_args(argv)
+    problem = _check_outputs(args)
+    if problem:
+        print(f"palpate {args.command}: error: {problem}", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except (

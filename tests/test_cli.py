@@ -128,3 +128,38 @@ def test_convert_refuses_to_write_over_its_input(tmp_path, capsys):
     assert main(["convert", str(mat), str(mat)]) == 2
     assert "is the input itself" in capsys.readouterr().err
     assert mat.read_bytes().startswith(b"MATLAB 5.0")
+
+
+def test_an_earlier_probe_log_is_kept_unless_overwrite_says_otherwise(tmp_path, capsys):
+    # Issue 17, items 1 and 10: a rerun into a run's folder deleted its log.
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "probes.csv").write_text("an earlier run's log\n")
+    args = ["demo", "--probes", "12", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "holds an earlier run's probe log: pass --overwrite" in err
+    assert (out / "probes.csv").read_text() == "an earlier run's log\n"
+    assert main([*args, "--overwrite"]) == 0
+    assert (out / "probes.csv").read_text().startswith("probe_id")
+
+
+@pytest.mark.parametrize("where", ["out_is_a_file", "out_under_a_file", "html_under_a_file"])
+def test_an_output_that_cannot_be_written_is_named_before_the_run(tmp_path, capsys, where):
+    # Issue 17, item 4: such paths failed after the whole simulation.
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    out, html = tmp_path / "run", None
+    if where == "out_is_a_file":
+        out = blocker
+    elif where == "out_under_a_file":
+        out = blocker / "run"
+    else:
+        html = blocker / "recording.html"
+    args = ["run", "silicone_artery", "--out", str(out)]
+    if html is not None:
+        args += ["--meshcat-html", str(html)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "is a file, not a folder" in err
+    assert not (tmp_path / "run").exists()
