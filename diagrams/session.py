@@ -375,13 +375,22 @@ def write_curve(path, curve, gp_samples):
 
 
 def write_json(path, data):
-    """Write ``data`` as indented JSON, making the folder; NaN is written null
-    (a metric that is not defined, e.g. IoU without a stiff region)."""
+    """Write ``data`` as indented JSON, making the folder, atomically; NaN is
+    written null (a metric that is not defined, e.g. IoU without a stiff
+    region)."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(_nan_to_none(data), f, indent=2, allow_nan=False)
-        f.write("\n")
+    # Written beside it, then renamed over it: a kill mid-write leaves the
+    # last complete file, never half of one.
+    text = json.dumps(_nan_to_none(data), indent=2, allow_nan=False) + "\n"
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def _nan_to_none(value):

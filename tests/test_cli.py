@@ -163,3 +163,21 @@ def test_an_output_that_cannot_be_written_is_named_before_the_run(tmp_path, caps
     err = capsys.readouterr().err
     assert "is a file, not a folder" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_json_results_are_replaced_whole_and_nan_is_null(tmp_path, monkeypatch):
+    from diagrams import session
+
+    path = tmp_path / "summary.json"
+    session.write_json(str(path), {"iou": float("nan"), "n": [1, float("nan")]})
+    assert json.loads(path.read_text()) == {"iou": None, "n": [1, None]}
+
+    # A failure while writing leaves the last complete file and no stray one.
+    def killed(src, dst):
+        raise KeyboardInterrupt  # as if killed between the write and the rename
+
+    monkeypatch.setattr(session.os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        session.write_json(str(path), {"other": 1})
+    assert json.loads(path.read_text()) == {"iou": None, "n": [1, None]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
