@@ -105,3 +105,19 @@ def test_record_validates_its_fields():
         make_record(0, status="great")
     with pytest.raises(ValueError, match="positions but"):
         ProbeRecord(0, "ok", [0, 0, 0], [0, 0, 0], [0, 0, 1], np.zeros((3, 3)), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize(
+    "name, make, message",
+    [
+        ("log.csv", lambda p: p.write_bytes(bytes(range(256)) * 4), "is not a text file"),
+        ("data.mat", lambda p: p.write_bytes(b"\x00\xff" * 300), "palpate convert IN.mat"),
+        ("folder", lambda p: p.mkdir(), "is a folder: give the probe log"),
+    ],
+)
+def test_what_is_not_a_probe_log_is_named(tmp_path, name, make, message):
+    # Issue 17, item 5: these gave UnicodeDecodeError and IsADirectoryError tracebacks.
+    path = tmp_path / name
+    make(path)
+    with pytest.raises(ProbeLogError, match=message):
+        read_probe_log(path)

@@ -25,6 +25,7 @@ flushes after every probe, so a crash loses nothing already recorded.
 """
 
 import csv
+import io
 import math
 import os
 from dataclasses import dataclass, field
@@ -191,6 +192,24 @@ def write_probe_log(path, records):
             writer.write(record)
 
 
+def _read_text(path):
+    """The file's text, or a ProbeLogError that says what it is instead."""
+    if os.path.isdir(path):
+        raise ProbeLogError(f"{path} is a folder: give the probe log (a CSV file) itself")
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            return f.read()
+    except UnicodeDecodeError:
+        hint = (
+            "; a ProbingData .mat file becomes one with `palpate convert IN.mat OUT.csv`"
+            if path.lower().endswith(".mat")
+            else ""
+        )
+        raise ProbeLogError(
+            f"{path} is not a text file: a probe log is a CSV file (see the README){hint}"
+        ) from None
+
+
 def read_probe_log(path):
     """Read and validate a probe log.
 
@@ -207,39 +226,39 @@ def read_probe_log(path):
     path = os.fspath(path)
     errors = []
     probes = {}
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise ProbeLogError(f"{path}: empty file, expected a probe-log header")
-        missing = [c for c in COLUMNS if c not in header]
-        if missing:
-            raise ProbeLogError(
-                f"{path}: line 1: missing columns {missing}; a probe log has {COLUMNS}"
+    text = _read_text(path)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    header = next(reader, None)
+    if header is None:
+        raise ProbeLogError(f"{path}: empty file, expected a probe-log header")
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise ProbeLogError(
+            f"{path}: line 1: missing columns {missing}; a probe log has {COLUMNS}"
+        )
+    index = {c: header.index(c) for c in COLUMNS}
+    for line, row in enumerate(reader, start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            errors.append(f"line {line}: {len(row)} fields, expected {len(header)}")
+            continue
+        try:
+            values = _parse_row(row, index)
+        except ValueError as err:
+            errors.append(f"line {line}: {err}")
+            continue
+        pid = values["probe_id"]
+        probe = probes.setdefault(pid, {"first": values, "lines": [], "rows": []})
+        mismatch = [c for c in _PER_PROBE if not _same(values[c], probe["first"][c])]
+        if mismatch:
+            errors.append(
+                f"line {line}: probe {pid} changes its per-probe columns "
+                f"{mismatch} from its first row"
             )
-        index = {c: header.index(c) for c in COLUMNS}
-        for line, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                errors.append(f"line {line}: {len(row)} fields, expected {len(header)}")
-                continue
-            try:
-                values = _parse_row(row, index)
-            except ValueError as err:
-                errors.append(f"line {line}: {err}")
-                continue
-            pid = values["probe_id"]
-            probe = probes.setdefault(pid, {"first": values, "lines": [], "rows": []})
-            mismatch = [c for c in _PER_PROBE if not _same(values[c], probe["first"][c])]
-            if mismatch:
-                errors.append(
-                    f"line {line}: probe {pid} changes its per-probe columns "
-                    f"{mismatch} from its first row"
-                )
-                continue
-            probe["lines"].append(line)
-            probe["rows"].append(values)
+            continue
+        probe["lines"].append(line)
+        probe["rows"].append(values)
     records = []
     for pid, probe in probes.items():
         rows = [r for r in probe["rows"] if r["sample"] >= 0]
