@@ -22,6 +22,10 @@ from systems.estimation.constants import (
     STRATEGY_NAMES,
 )
 
+# A sweep of more tasks than this runs only with --yes (a typed seed count of
+# 100000 would start 200000 sessions).
+LARGE_SWEEP_TASKS = 2000
+
 
 def _int_at_least(minimum, what):
     """An argparse type: an integer of at least ``minimum`` (exit 2 naming it otherwise)."""
@@ -496,6 +500,14 @@ def cmd_sweep(args):
                 f"palpate sweep: warning: {err}: its tasks will fail and be recorded",
                 file=sys.stderr,
             )
+    n_tasks = len(sweep.tasks())
+    if n_tasks > LARGE_SWEEP_TASKS and not args.yes:
+        print(
+            f"palpate sweep: error: {args.sweep} expands to {n_tasks} tasks (more than "
+            f"{LARGE_SWEEP_TASKS}): check its seeds and lists, and pass --yes to run them",
+            file=sys.stderr,
+        )
+        return 2
     out = args.out or os.path.join("results", "sweeps", sweep.name)
     outcome = run_sweep(
         sweep,
@@ -513,7 +525,22 @@ def cmd_sweep(args):
 
     # The table and curves, as `python -m diagrams.sweep.report` makes them
     # from the results file (also for a sweep run elsewhere).
-    return sweep_report.main([outcome.results])
+    status = sweep_report.main([outcome.results])
+    from diagrams.sweep import read_results
+
+    ids = {t.task_id for t in sweep.tasks()}
+    failed = [
+        r for r in read_results(outcome.results) if r["task_id"] in ids and r["status"] != "ok"
+    ]
+    if failed:
+        print(f"palpate sweep: {len(failed)} of {n_tasks} tasks failed:", file=sys.stderr)
+        for r in failed[:20]:
+            print(f"  {r['task_id']}: {r['error']}", file=sys.stderr)
+        if len(failed) > 20:
+            print(f"  ... and {len(failed) - 20} more in {outcome.results}", file=sys.stderr)
+        print("  fix what they say, then rerun with --retry-failed", file=sys.stderr)
+        return 1
+    return status
 
 
 def make_parser():
@@ -748,6 +775,11 @@ def make_parser():
     swp.add_argument("--out", help="output folder (default results/sweeps/NAME)")
     swp.add_argument(
         "--retry-failed", action="store_true", help="run again the tasks recorded as failed"
+    )
+    swp.add_argument(
+        "--yes",
+        action="store_true",
+        help=f"run a sweep of more than {LARGE_SWEEP_TASKS} tasks (refused without it)",
     )
     swp.set_defaults(func=cmd_sweep)
     return parser

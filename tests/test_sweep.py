@@ -11,6 +11,7 @@ import time
 import pytest
 import yaml
 
+from diagrams.cli import main
 from diagrams.sweep import (
     ResultsFile,
     SweepError,
@@ -250,3 +251,31 @@ def test_a_given_scheduler_runs_the_tasks_and_an_unreachable_one_is_named(tmp_pa
         SweepError, match="could not reach a Dask scheduler at 'tcp://127.0.0.1:9'"
     ):
         run_sweep(sweep, tmp_path / "other", scheduler="tcp://127.0.0.1:9", progress=False)
+
+
+def test_another_sweep_into_the_same_folder_is_refused(tmp_path):
+    # Issue 17, item 7: a different sweep file was appended to an existing folder.
+    from diagrams.sweep.runner import _write_spec
+
+    out = tmp_path / "out"
+    out.mkdir()
+    _write_spec(parse_sweep(SMALL), str(out))
+    _write_spec(parse_sweep(SMALL), str(out))  # the same sweep resumes
+    with pytest.raises(SweepError, match=r"another sweep \('small'; it differs in seeds, tasks\)"):
+        _write_spec(parse_sweep(dict(SMALL, seeds=3)), str(out))
+    (out / "sweep.json").write_text("[1, 2]")
+    with pytest.raises(SweepError, match="not a sweep's record"):
+        _write_spec(parse_sweep(SMALL), str(out))
+
+
+def test_failed_tasks_give_a_nonzero_exit_and_a_huge_grid_needs_yes(tmp_path, capsys):
+    data = dict(SMALL, scenarios=["no_such_organ"], strategies=["ei"], seeds=2)
+    path = write_sweep(tmp_path / "fail.yaml", data)
+    assert main(["sweep", path, "--workers", "0", "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "2 of 2 tasks failed" in err and "no_such_organ__quasistatic__ei" in err
+    assert "--retry-failed" in err
+    huge = write_sweep(tmp_path / "huge.yaml", dict(SMALL, seeds=5000))
+    assert main(["sweep", huge, "--out", str(tmp_path / "huge")]) == 2
+    assert "expands to 20000 tasks" in capsys.readouterr().err
+    assert not (tmp_path / "huge").exists()

@@ -331,11 +331,33 @@ def local_cluster(workers=None):
 
 
 def _write_spec(sweep, out):
+    """Store the sweep's identity with its results; refuse another sweep's folder."""
+    import json
+
     from diagrams.session import write_json
 
-    spec = asdict(sweep)
+    spec = json.loads(json.dumps(asdict(sweep)))
     spec["tasks"] = len(sweep.tasks())
-    write_json(os.path.join(out, "sweep.json"), spec)
+    path = os.path.join(out, "sweep.json")
+    if os.path.exists(path):
+        try:
+            with open(path) as f:
+                before = json.load(f)
+        except (OSError, ValueError):
+            before = None
+        if not isinstance(before, dict):
+            raise SweepError(
+                f"{path} is not a sweep's record: this folder holds something else; "
+                "give another --out"
+            )
+        differ = sorted(k for k in set(spec) | set(before) if spec.get(k) != before.get(k))
+        if differ:
+            raise SweepError(
+                f"{out} holds the results of another sweep ({before.get('name')!r}; it "
+                f"differs in {', '.join(differ)}): give this one another --out, or run "
+                "that sweep's own file to resume it"
+            )
+    write_json(path, spec)
 
 
 def _task_bar(total, initial, desc, disable):
