@@ -117,7 +117,8 @@ SHARED = {
     "whole_region_model_v2": (590, 583, 6, 1),  # 6 FORCE_LIMIT_FLAG, 1 Fail
     "pig_liver_20150826_region1": (221, 220, 0, 1),  # 1 probe that never pressed
     "pig_liver_20150826_region4": (275, 47, 0, 228),  # 210 empty slots, 7 Fail
-    "meat20150903_region1": (118, 115, 0, 3),  # 1 Fail, 2 with negative slopes
+    # 1 Fail; 4 whose normal force stays below 0 N (2 of them falling with depth)
+    "meat20150903_region1": (118, 113, 0, 5),
     "meat0904_region4": (102, 101, 0, 1),  # 1 Fail
 }
 
@@ -195,3 +196,19 @@ def test_files_that_are_not_probing_data(tmp_path):
     savemat(other, {"forces": np.ones(3)})
     with pytest.raises(ProbingDataError, match=r"no variable 'RESULTS' \(found \['forces'\]\)"):
         load_probing_data(other)
+
+
+def test_a_probe_whose_normal_force_never_rises_above_zero_is_no_contact(tmp_path):
+    # Issue 17, item 11: such probes were kept as ok (a rising line, all below 0 N).
+    slot = make_slot(stiffness=300.0)
+    slot["DeformedForce"] = slot["DeformedForce"] - 2.0 * slot["ContactSurfNorm"].T
+    ds = dataset_from_slots([slot, make_slot(stiffness=300.0, seed=1)])
+    assert [r.status for r in ds.records] == ["no_contact", "ok"]
+    assert "at most 0 N at every sample" in ds.accounts[0].reasons[0]
+    # The same rule on a probe log.
+    from systems.estimation.probe_log import write_probe_log
+    from systems.estimation.probing_data import dataset_from_log
+
+    write_probe_log(tmp_path / "log.csv", ds.records[:1] + ds.records[1:])
+    again = dataset_from_log(tmp_path / "log.csv")
+    assert [r.status for r in again.records] == ["no_contact", "ok"]

@@ -37,8 +37,10 @@ Conversion rules, in the order they are applied to a slot:
    fit). A fit that is impossible (fewer than 3 distinct depths, e.g. all
    rows identical) is dropped as ``rejected``. A probe whose force does not
    rise with depth (slope <= 0, or its t statistic below ``min_slope_t`` = 3)
-   never pressed on tissue: dropped as ``no_contact``. Every other probe is
-   usable, whatever the robot's flags said.
+   never pressed on tissue: dropped as ``no_contact``; so is a probe whose
+   normal force is at most 0 N at every sample (a rising line below zero is
+   a sensor's drift, not tissue). Every other probe is usable, whatever the
+   robot's flags said.
 7. A usable probe with ``FORCE_LIMIT_FLAG`` gets the status ``force_limit``
    (its samples before the limit are valid; it is kept for the map and the
    registration and flagged). A usable probe the robot marked ``Fail`` is
@@ -55,7 +57,7 @@ import numpy as np
 
 from systems.estimation.constants import MM
 from systems.estimation.probe_log import USABLE_STATUSES, ProbeRecord
-from systems.estimation.stiffness import fit_probe_stiffness
+from systems.estimation.stiffness import fit_probe_stiffness, normal_forces
 
 REQUIRED_FIELDS = (
     "ContactBallCenter",
@@ -289,6 +291,10 @@ def dataset_from_log(path, min_slope_t=3.0):
             r = replace(r, status="rejected")
             reasons.insert(0, f"no stiffness fit: {fit.reason}")
             outcome = "dropped"
+        elif _never_pressed(r.forces, r.normal):
+            r = replace(r, status="no_contact")
+            reasons.insert(0, _NEVER_PRESSED)
+            outcome = "dropped"
         elif not (fit.slope_N_per_m > 0 and fit.slope_t >= min_slope_t):
             r = replace(r, status="no_contact")
             reasons.insert(0, f"force did not rise with depth (t = {fit.slope_t:.1f})")
@@ -426,6 +432,15 @@ def _convert_slot(slot, props, radius_mm, min_slope_t):
             fit,
         )
     t = fit.slope_t
+    if _never_pressed(forces, normal):
+        reasons = [_NEVER_PRESSED] + notes
+        if failed:
+            reasons.insert(0, "the robot marked it Fail")
+        return (
+            record("no_contact", "; ".join(reasons)),
+            ProbeAccount(slot, "dropped", "no_contact", reasons, len(surface)),
+            fit,
+        )
     if not (fit.slope_N_per_m > 0 and t >= min_slope_t):
         reasons = [
             f"force did not rise with depth: slope {fit.slope_N_per_m:.1f} N/m, "
@@ -497,6 +512,19 @@ def _rows(props, name):
     if v.ndim != 2 or v.shape[1] != 3:
         raise ValueError(f"{name} has shape {v.shape}, expected (samples, 3)")
     return v
+
+
+_NEVER_PRESSED = (
+    "the normal force is at most 0 N at every sample: the ball never pressed on "
+    "tissue (or the force sensor's sign or zero is off)"
+)
+
+
+def _never_pressed(forces, normal):
+    """Whether no sample's normal force is above 0 N (a rising line below zero
+    is a drifting sensor, not tissue)."""
+    fn = normal_forces(forces, normal)
+    return fn.size > 0 and not np.nanmax(fn) > 0
 
 
 def _flag(value):
