@@ -22,6 +22,10 @@ from systems.estimation.constants import (
     STRATEGY_NAMES,
 )
 
+# The exit status of a registration the probes cannot vouch for (written, and
+# flagged untrusted in its JSON), for a script to test; 2 is a usage error.
+UNTRUSTED_EXIT = 3
+
 # A sweep of more tasks than this runs only with --yes (a typed seed count of
 # 100000 would start 200000 sessions).
 LARGE_SWEEP_TASKS = 2000
@@ -143,6 +147,14 @@ def cmd_register(args):
         f"condition number {result.condition_number:.1f}; " + _uncertainty_line(result.uncertainty)
     )
     print(f"wrote {args.out}")
+    u = result.uncertainty
+    if u is not None and not u.trusted:
+        print(
+            f"palpate register: warning: the probes cannot vouch for this pose "
+            f"({'; '.join(u.reasons)}): exit status {UNTRUSTED_EXIT}",
+            file=sys.stderr,
+        )
+        return UNTRUSTED_EXIT
     return 0
 
 
@@ -447,6 +459,17 @@ def cmd_scenarios(args):
     return 0
 
 
+def _scenario_design(spec):
+    """The scenario's initial-design size, or None if it cannot be read here."""
+    from models.errors import ScenarioError
+    from models.scenarios import load_scenario
+
+    try:
+        return load_scenario(spec).n_initial
+    except (ScenarioError, OSError):
+        return None
+
+
 def cmd_run(args):
     """Simulate the palpation station on a scenario (a name or a file)."""
     from diagrams.session import run_session
@@ -467,6 +490,14 @@ def cmd_run(args):
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
         return 2
+    design = _scenario_design(args.scenario)
+    if design is not None and summary["probes"] < design:
+        print(
+            f"palpate run: warning: {summary['probes']} probes are fewer than the scenario's "
+            f"{design}-probe initial design: no probe of the strategy ran, and the map and "
+            "the registration rest on part of the design",
+            file=sys.stderr,
+        )
     rms = summary["registration_rms_mm"]
     m = summary["map"]
     t = summary["timings_s"]

@@ -181,3 +181,19 @@ def test_json_results_are_replaced_whole_and_nan_is_null(tmp_path, monkeypatch):
         session.write_json(str(path), {"other": 1})
     assert json.loads(path.read_text()) == {"iou": None, "n": [1, None]}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+
+
+def test_a_registration_the_probes_cannot_fix_exits_3_and_says_why(tmp_path, phantom, capsys):
+    # Issue 17, item 8: register on a handful of probes succeeded without a word.
+    mesh = tmp_path / "organ.obj"
+    phantom_organ().export(mesh)
+    targets = roi_over_apex(PAPER_X_CR, half_width=0.0015).initial_design()[:8]
+    records = simulate_probes(phantom, PAPER_X_CR, targets, 500.0)
+    write_probe_log(tmp_path / "log.csv", records)
+    out = tmp_path / "result.json"
+    args = ["register", "--mesh", str(mesh), "--probes", str(tmp_path / "log.csv")]
+    code = main([*args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "cannot vouch for this pose" in err
+    assert json.loads(out.read_text())["uncertainty"]["trusted"] is False

@@ -33,6 +33,8 @@ def test_every_scenario_smoke_runs_through_the_station(name, tmp_path):
 def test_palpate_run_writes_its_outputs_and_names_bad_scenarios(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "silicone_artery", "--probes", "3", "--out", str(out)]) == 0
+    # Issue 17, item 8: fewer probes than the design is said, not silent.
+    assert "fewer than the scenario's 19-probe initial design" in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["probes"] == 3 and summary["statuses"] == {"ok": 3}
     assert summary["true_parameters"]["x_mm"] == pytest.approx(5.0)
@@ -44,7 +46,7 @@ def test_palpate_run_writes_its_outputs_and_names_bad_scenarios(tmp_path, capsys
     for figure in ("ground_truth.png", "estimate.png"):
         assert (out / figure).stat().st_size > 10_000
     capsys.readouterr()
-    assert main(["run", "no_such_organ", "--out", str(out)]) == 2
+    assert main(["run", "no_such_organ", "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err
     assert "unknown scenario 'no_such_organ'" in err and "silicone_artery" in err
     assert main(["scenarios"]) == 0
