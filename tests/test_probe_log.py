@@ -121,3 +121,35 @@ def test_what_is_not_a_probe_log_is_named(tmp_path, name, make, message):
     make(path)
     with pytest.raises(ProbeLogError, match=message):
         read_probe_log(path)
+
+
+@pytest.mark.parametrize(
+    "scale_positions, scale_forces, message",
+    [(1e3, 1.0, "is the log in mm"), (1.0, 1e3, "is the log in mN")],
+)
+def test_a_log_in_the_wrong_units_is_named(tmp_path, scale_positions, scale_forces, message):
+    # Issue 17, item 3: a log in mm labelled m registered to z = -10800 mm, exit 0.
+    from dataclasses import replace
+
+    from models.organs import phantom_organ
+    from systems.estimation.surface import SurfaceModel
+    from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex, simulate_probes
+
+    surface = SurfaceModel(phantom_organ())
+    targets = roi_over_apex(PAPER_X_CR).initial_design()[:5]
+    records = simulate_probes(surface, PAPER_X_CR, targets, 500.0)
+    write_probe_log(tmp_path / "ok.csv", records)
+    assert len(read_probe_log(tmp_path / "ok.csv")) == 5
+    wrong = [
+        replace(
+            r,
+            positions=r.positions * scale_positions,
+            contact_point=r.contact_point * scale_positions,
+            target=r.target * scale_positions,
+            forces=r.forces * scale_forces,
+        )
+        for r in records
+    ]
+    write_probe_log(tmp_path / "wrong.csv", wrong)
+    with pytest.raises(ProbeLogError, match=message):
+        read_probe_log(tmp_path / "wrong.csv")

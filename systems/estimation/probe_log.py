@@ -288,7 +288,36 @@ def read_probe_log(path):
         shown = "\n  ".join(errors[:20])
         more = f"\n  ... and {len(errors) - 20} more" if len(errors) > 20 else ""
         raise ProbeLogError(f"{path}: {len(errors)} bad rows:\n  {shown}{more}")
+    _check_units(path, records)
     return records
+
+
+# Beyond these a probe log's numbers are not metres and newtons: no robot
+# that palpates reaches 5 m from its base, and no palpation presses 500 N.
+MAX_PLAUSIBLE_POSITION_M = 5.0
+MAX_PLAUSIBLE_FORCE_N = 500.0
+
+
+def _check_units(path, records):
+    """Raise ProbeLogError naming the likely unit mistake of a log in mm or mN."""
+
+    def largest(values):
+        v = [np.nanmax(np.abs(x)) for x in values if np.size(x) and np.isfinite(x).any()]
+        return max(v) if v else 0.0
+
+    p = largest([r.positions for r in records] + [r.contact_point for r in records])
+    if p > MAX_PLAUSIBLE_POSITION_M:
+        raise ProbeLogError(
+            f"{path}: positions reach {p:.4g} m from the robot's origin, more than "
+            f"{MAX_PLAUSIBLE_POSITION_M:g} m: is the log in mm? A probe log is in m "
+            "(divide by 1000, or convert the robot's file with palpate convert)"
+        )
+    f = largest([r.forces for r in records])
+    if f > MAX_PLAUSIBLE_FORCE_N:
+        raise ProbeLogError(
+            f"{path}: forces reach {f:.4g} N, more than {MAX_PLAUSIBLE_FORCE_N:g} N: is "
+            "the log in mN? A probe log is in N (divide by 1000)"
+        )
 
 
 def _parse_row(row, index):
