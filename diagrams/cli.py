@@ -105,6 +105,30 @@ def _uncertainty_line(u):
     return line + ", NOT TRUSTED: " + "; ".join(u.reasons)
 
 
+def _mesh_units_problem(surface, records, units):
+    """What is wrong with the mesh's size against the probes' (None: nothing).
+
+    The probed points span millimetres to centimetres of the organ; a mesh
+    a hundred times larger or smaller than that is in other units.
+    """
+    points = [r.positions for r in records if r.n_samples]
+    if not points:
+        return None
+    P = np.vstack(points)
+    probed = float(np.max(np.ptp(P, axis=0)))
+    size = float(np.max(surface.mesh.extents))
+    if probed <= 0 or size <= 0:
+        return None
+    ratio = size / probed
+    other = "mm" if units == "m" else "m"
+    if ratio > 300 or ratio < 1 / 300:
+        return (
+            f"the mesh spans {size:.4g} m and the probes {probed:.4g} m ({ratio:.3g} times): "
+            f"is the mesh in {other}? Pass --mesh-units {other}"
+        )
+    return None
+
+
 def cmd_register(args):
     from systems.estimation.point_to_plane import CadError
     from systems.estimation.pose import pose_from_parameters
@@ -115,6 +139,10 @@ def cmd_register(args):
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
     surface = SurfaceModel.load(args.mesh, scale=scale)
     records = read_probe_log(args.probes)
+    problem = _mesh_units_problem(surface, records, args.mesh_units)
+    if problem:
+        print(f"palpate register: error: {args.mesh}: {problem}", file=sys.stderr)
+        return 2
     guess = None
     if args.initial_guess is not None:
         g = np.asarray(args.initial_guess, dtype=float)

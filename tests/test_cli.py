@@ -197,3 +197,22 @@ def test_a_registration_the_probes_cannot_fix_exits_3_and_says_why(tmp_path, pha
     assert code == 3, err
     assert "cannot vouch for this pose" in err
     assert json.loads(out.read_text())["uncertainty"]["trusted"] is False
+
+
+def test_a_binary_mesh_and_a_mesh_in_mm_are_named(tmp_path, phantom, capsys):
+    # Issue 17, item 6: "No module named 'charset_normalizer'", and a mesh in
+    # mm blamed on the registration.
+    records = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 30), 500.0
+    )
+    write_probe_log(tmp_path / "log.csv", records)
+    binary = tmp_path / "organ.obj"
+    binary.write_bytes(bytes(range(256)) * 8)
+    mm = tmp_path / "organ_mm.obj"
+    phantom_organ().apply_scale(1e3).export(mm)
+    base = ["register", "--probes", str(tmp_path / "log.csv"), "--out", str(tmp_path / "r.json")]
+    assert main([*base, "--mesh", str(binary)]) == 2
+    assert "not valid OBJ text" in capsys.readouterr().err
+    assert main([*base, "--mesh", str(mm)]) == 2
+    assert "is the mesh in mm? Pass --mesh-units mm" in capsys.readouterr().err
+    assert main([*base, "--mesh", str(mm), "--mesh-units", "mm"]) == 0

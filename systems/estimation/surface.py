@@ -91,8 +91,18 @@ class SurfaceModel:
         path = os.fspath(path)
         if not os.path.exists(path):
             raise RegistrationError(f"no CAD mesh at {path}")
+        if os.path.isdir(path):
+            raise RegistrationError(f"{path} is a folder: give the CAD mesh file itself")
         try:
             mesh = trimesh.load(path, force=None, process=True)
+        except ImportError as err:
+            # trimesh reaches for a text-encoding detector when a text format
+            # (OBJ) does not decode: the file is binary or damaged.
+            raise RegistrationError(
+                f"{path} could not be read as a triangle mesh: it is not valid "
+                f"{os.path.splitext(path)[1].lstrip('.').upper() or 'mesh'} text (binary or "
+                "damaged?); export the organ again as OBJ, STL or PLY"
+            ) from err
         except Exception as err:  # trimesh raises many types for a bad file
             raise RegistrationError(f"{path} could not be read as a triangle mesh: {err}") from err
         if scale != 1.0 and hasattr(mesh, "apply_scale"):
