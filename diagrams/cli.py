@@ -910,6 +910,28 @@ def main(argv=None):
     ) as err:
         print(f"palpate {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:  # not the user's input: one line, the details in a file
+        details = _write_details(args.command)
+        print(
+            f"palpate {args.command}: internal error: {type(err).__name__}: "
+            f"{str(err).splitlines()[0] if str(err) else ''}; the details are in {details} "
+            "(please attach it to a bug report)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def _write_details(command):
+    """The current exception's traceback in a file of its own; its path."""
+    import tempfile
+    import traceback
+
+    fd, path = tempfile.mkstemp(prefix=f"palpate-{command}-", suffix=".log")
+    with os.fdopen(fd, "w") as f:
+        f.write(f"palpate {command}, {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        f.write(f"argv: {sys.argv}\n\n")
+        f.write(traceback.format_exc())
+    return path
 
 
 if __name__ == "__main__":

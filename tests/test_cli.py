@@ -216,3 +216,19 @@ def test_a_binary_mesh_and_a_mesh_in_mm_are_named(tmp_path, phantom, capsys):
     assert main([*base, "--mesh", str(mm)]) == 2
     assert "is the mesh in mm? Pass --mesh-units mm" in capsys.readouterr().err
     assert main([*base, "--mesh", str(mm), "--mesh-units", "mm"]) == 0
+
+
+def test_an_internal_error_is_one_line_and_its_details_are_kept(tmp_path, capsys, monkeypatch):
+    from diagrams import cli
+
+    def broken(args):
+        raise RuntimeError("an invariant broke\nsecond line")
+
+    monkeypatch.setattr(cli, "cmd_scenarios", broken)
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    assert cli.main(["scenarios"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "internal error: RuntimeError: an invariant broke; the details are in" in err
+    (log,) = tmp_path.glob("palpate-scenarios-*.log")
+    assert "Traceback" in log.read_text() and "second line" in log.read_text()
