@@ -154,11 +154,17 @@ class Scenario:
 
 def _read_yaml(filename):
     """A scenario file's top-level mapping, or a ScenarioError saying what is wrong."""
+    import yaml
+
     text = read_text_file(filename, "scenario file", ScenarioError)
+    if not text.strip():
+        raise ScenarioError(f"{filename} is empty: a scenario file holds a scenario's fields")
     try:
         data = yaml_load(data=text)
-    except RuntimeError as err:
-        raise ScenarioError(f"{filename} is not valid YAML: {err}") from None
+    except (RuntimeError, yaml.YAMLError) as err:
+        raise ScenarioError(
+            f"{filename} is not valid YAML: {str(err).splitlines()[0]}"
+        ) from None
     if not isinstance(data, dict) or not data:
         raise ScenarioError(
             f"{filename}: a scenario file is a mapping: one scenario's fields "
