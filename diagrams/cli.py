@@ -602,6 +602,16 @@ def cmd_sweep(args):
     return status
 
 
+def _add_seed_and_overwrite(parser):
+    """--seed and --overwrite, as demo, run and replay share them."""
+    parser.add_argument("--seed", type=_SEED, default=0)
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the probe log an earlier run left in --out (kept otherwise)",
+    )
+
+
 def make_parser():
     parser = argparse.ArgumentParser(
         prog="palpate",
@@ -686,12 +696,7 @@ def make_parser():
         help="probe budget (default 119)",
     )
     demo.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
-    demo.add_argument("--seed", type=_SEED, default=0)
-    demo.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the probe log an earlier run left in --out (kept otherwise)",
-    )
+    _add_seed_and_overwrite(demo)
     demo.add_argument(
         "--noise",
         choices=["paper", "none"],
@@ -727,12 +732,7 @@ def make_parser():
         default=100,
         help="probes chosen by the strategy after the initial design",
     )
-    rep.add_argument("--seed", type=_SEED, default=0)
-    rep.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the probe log an earlier run left in --out (kept otherwise)",
-    )
+    _add_seed_and_overwrite(rep)
     rep.add_argument(
         "--gp",
         default="fixed",
@@ -775,12 +775,7 @@ def make_parser():
         choices=STRATEGY_NAMES,
         help="default: the scenario's estimator.strategy (the package's: ei)",
     )
-    run.add_argument("--seed", type=_SEED, default=0)
-    run.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the probe log an earlier run left in --out (kept otherwise)",
-    )
+    _add_seed_and_overwrite(run)
     run.add_argument(
         "--fidelity",
         choices=FIDELITIES,

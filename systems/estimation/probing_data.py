@@ -422,36 +422,26 @@ def _convert_slot(slot, props, radius_mm, min_slope_t):
             note=note,
         )
 
-    if not fit.valid:
-        reasons = [f"no stiffness fit: {fit.reason}"] + notes
+    def dropped(status, why):
+        reasons = [why] + notes
         if failed:
             reasons.insert(0, "the robot marked it Fail")
         return (
-            record("rejected", "; ".join(reasons)),
-            ProbeAccount(slot, "dropped", "rejected", reasons, len(surface)),
+            record(status, "; ".join(reasons)),
+            ProbeAccount(slot, "dropped", status, reasons, len(surface)),
             fit,
         )
+
+    if not fit.valid:
+        return dropped("rejected", f"no stiffness fit: {fit.reason}")
     t = fit.slope_t
     if _never_pressed(forces, normal):
-        reasons = [_NEVER_PRESSED] + notes
-        if failed:
-            reasons.insert(0, "the robot marked it Fail")
-        return (
-            record("no_contact", "; ".join(reasons)),
-            ProbeAccount(slot, "dropped", "no_contact", reasons, len(surface)),
-            fit,
-        )
+        return dropped("no_contact", _NEVER_PRESSED)
     if not (fit.slope_N_per_m > 0 and t >= min_slope_t):
-        reasons = [
+        return dropped(
+            "no_contact",
             f"force did not rise with depth: slope {fit.slope_N_per_m:.1f} N/m, "
-            f"t = {t:.1f} < {min_slope_t:g}; the probe did not press on tissue"
-        ] + notes
-        if failed:
-            reasons.insert(0, "the robot marked it Fail")
-        return (
-            record("no_contact", "; ".join(reasons)),
-            ProbeAccount(slot, "dropped", "no_contact", reasons, len(surface)),
-            fit,
+            f"t = {t:.1f} < {min_slope_t:g}; the probe did not press on tissue",
         )
     status = "ok"
     if force_limit:
