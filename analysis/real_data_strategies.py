@@ -1,6 +1,7 @@
 """Probing strategies compared on real robot data, by replay.
 
-Each strategy (EI with the paper's exploration probe after every 5, UCB,
+Each strategy (EI with the paper's exploration probe after every 5, plug-in EI,
+level-set estimation, UCB,
 maximum variance, uniform random, the raster grid) is replayed on the
 recorded probing sets (``palpate replay``'s rule: each proposal answered by
 the nearest unused recorded probe) for many seeds, after the paper's
@@ -33,7 +34,7 @@ from systems.estimation.replay import ground_truth, replay
 from systems.estimation.statistics import curve_band, format_interval, mean_interval
 
 DATASETS = ("whole_region_model_v2", "pig_liver_20150826_region1")
-STRATEGIES = ("ei", "ucb", "maxvar", "uniform", "grid")
+STRATEGIES = ("ei", "ei_plugin", "lse", "ucb", "maxvar", "uniform", "grid")
 CHECKPOINTS = (20, 40, 60, 100)
 METRICS = ("rmse", "iou", "f1")
 
