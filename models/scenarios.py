@@ -26,8 +26,8 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from models import organs
 from models.cad import CadConfig
 from models.errors import ScenarioError
-from models.textfile import read_text_file
 from systems.estimation.loop import EstimatorConfig
+from systems.estimation.textfile import read_text_file
 from systems.procedure import ProbingConfig
 
 SCENARIOS_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios.yaml")
@@ -162,9 +162,7 @@ def _read_yaml(filename):
     try:
         data = yaml_load(data=text)
     except (RuntimeError, yaml.YAMLError) as err:
-        raise ScenarioError(
-            f"{filename} is not valid YAML: {str(err).splitlines()[0]}"
-        ) from None
+        raise ScenarioError(f"{filename} is not valid YAML: {str(err).splitlines()[0]}") from None
     if not isinstance(data, dict) or not data:
         raise ScenarioError(
             f"{filename}: a scenario file is a mapping: one scenario's fields "

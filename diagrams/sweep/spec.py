@@ -142,7 +142,7 @@ def load_sweep(path):
     """
     import yaml
 
-    from models.textfile import read_text_file
+    from systems.estimation.textfile import read_text_file
 
     text = read_text_file(path, "sweep file", SweepError)
     try:

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from systems.estimation.textfile import read_text_file
+
 STATUSES = ("ok", "no_contact", "force_limit", "sensor_fault", "timeout", "rejected")
 
 # Statuses whose samples are valid measurements: a probe stopped by the force
@@ -192,24 +194,6 @@ def write_probe_log(path, records):
             writer.write(record)
 
 
-def _read_text(path):
-    """The file's text, or a ProbeLogError that says what it is instead."""
-    if os.path.isdir(path):
-        raise ProbeLogError(f"{path} is a folder: give the probe log (a CSV file) itself")
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            return f.read()
-    except UnicodeDecodeError:
-        hint = (
-            "; a ProbingData .mat file becomes one with `palpate convert IN.mat OUT.csv`"
-            if path.lower().endswith(".mat")
-            else ""
-        )
-        raise ProbeLogError(
-            f"{path} is not a text file: a probe log is a CSV file (see the README){hint}"
-        ) from None
-
-
 def read_probe_log(path):
     """Read and validate a probe log.
 
@@ -226,7 +210,12 @@ def read_probe_log(path):
     path = os.fspath(path)
     errors = []
     probes = {}
-    text = _read_text(path)
+    hint = (
+        "; a ProbingData .mat file becomes one with `palpate convert IN.mat OUT.csv`"
+        if path.lower().endswith(".mat")
+        else ""
+    )
+    text = read_text_file(path, "probe log", ProbeLogError, "a CSV file", hint, newline="")
     reader = csv.reader(io.StringIO(text, newline=""))
     header = next(reader, None)
     if header is None:
