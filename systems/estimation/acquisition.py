@@ -91,10 +91,11 @@ class ProposalContext:
         grid_mean: (n_grid,) the posterior mean on the whole candidate grid,
             tried points included, N/m (the tissue's baseline for a level
             set).
-        pose_gain: A function of (k, 2) candidate positions (m) giving the
-            (k,) increase of the log-determinant of the pose's Fisher
-            information a probe there would bring; None before there is a
-            registration to predict it from.
+        pose_gain: A function of (k, 2) candidate positions (m) giving what
+            a probe there would add to the registration, (k,) >= 0 (the loop
+            gives ``information.probe_information_gain``: the fraction of
+            the predicted mean-square error it removes); None before there
+            is a registration to predict it from.
     """
 
     observed_mean: np.ndarray | None = None

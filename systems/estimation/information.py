@@ -11,9 +11,13 @@ variance, and a new touch j adds
 
     log det(I + j j^T) - log det(I) = log(1 + j^T I^-1 j)
 
-(the matrix determinant lemma): its leverage against what is known. The
-noise variance cancels, so the gain needs no noise model. A candidate
-where the organ is not under the ROI adds nothing (gain 0).
+(the matrix determinant lemma): its leverage against what is known
+(``PoseInformation.gain``, D-optimality). What the joint strategy uses is
+the fraction of the predicted mean-square registration error over the
+touches that the touch removes (``PoseInformation.rms_reduction``,
+I-optimality). The noise variance cancels from both, so neither needs a
+noise model. A candidate where the organ is not under the ROI adds
+nothing (gain 0).
 
 The candidate's touch is predicted on the registered CAD model: a vertical
 ray in the robot frame R at the candidate's (x, y), as the probe descends
@@ -26,7 +30,7 @@ import numpy as np
 import trimesh
 
 from systems.estimation.point_to_plane import ProbeGates, pose_jacobian
-from systems.estimation.pose import invert, transform_points
+from systems.estimation.pose import _skew, invert, transform_points
 
 _DOWN = np.array([0.0, 0.0, -1.0])
 DEFAULT_MAX_NORMAL_ANGLE_DEG = ProbeGates().max_normal_angle_deg
@@ -78,15 +82,16 @@ class PoseInformation:
         return np.linalg.inv(self.information + 1e-9 * np.diag(d))
 
     def _displacement_moment(self, over_C):
+        """The mean of G^T G over the points, G = [-[d]x, I] with d = p - c.
+
+        G^T G = [[|d|^2 I - d d^T, [d]x], [-[d]x, I]], so the mean needs only
+        the points' second moment and their mean (zero over the touches).
+        """
         P = self.touches_C if over_C is None else np.atleast_2d(over_C)
         d = P - self.center
-        # G^T G summed over points for G = [-[d]x, I]: [[|d|^2 I - d d^T, [d]x^T...]]
-        M = np.zeros((6, 6))
-        for v in d:
-            skew = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-            G = np.hstack([-skew, np.eye(3)])
-            M += G.T @ G
-        return M / len(d)
+        second = d.T @ d / len(d)
+        mean = _skew(d.mean(axis=0))
+        return np.block([[np.trace(second) * np.eye(3) - second, mean], [-mean, np.eye(3)]])
 
     def gain(self, points_C, normals_C):
         """log(1 + j^T I^-1 j) of touches at ``points_C`` with ``normals_C`` (C), nats."""
