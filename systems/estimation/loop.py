@@ -245,19 +245,22 @@ class PalpationLoop:
         (``ProposalContext.pose_gain``); None without one."""
         if self.surface is None or self.registration is None:
             return None
-        touches = [
-            r.contact_point
-            for r in distinct([r for r in self.records if is_usable(r)])
-            if np.all(np.isfinite(r.contact_point))
-        ]
-        if not touches:
-            return None
-        surface, T = self.surface, self.registration.transform
+        surface, T, records = self.surface, self.registration.transform, list(self.records)
         cache = {}
 
         def gain(xy):
+            # Made on the first call only: most strategies never ask.
             if "info" not in cache:
-                cache["info"] = pose_information(surface, T, np.asarray(touches))
+                touches = [
+                    r.contact_point
+                    for r in distinct([r for r in records if is_usable(r)])
+                    if np.all(np.isfinite(r.contact_point))
+                ]
+                cache["info"] = (
+                    pose_information(surface, T, np.asarray(touches)) if touches else None
+                )
+            if cache["info"] is None:
+                return np.zeros(len(np.atleast_2d(xy)))
             return probe_information_gain(surface, cache["info"], xy)
 
         return gain
