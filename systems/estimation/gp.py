@@ -14,7 +14,7 @@ DEFAULT_HYPERPARAMETER_BOUNDS = {
     "sigma_f": (0.1, 10.0),
     "alpha": (1e-4, 1.0),
 }
-_HYPERPARAMETERS = ("length_scale", "sigma_f", "alpha")
+_HYPERPARAMETERS = tuple(DEFAULT_HYPERPARAMETER_BOUNDS)  # the order theta holds them in
 
 
 def squared_exponential(XA, XB, length_scale, sigma_f):
