@@ -487,21 +487,31 @@ def cmd_scenarios(args):
     return 0
 
 
-def _scenario_design(spec):
-    """The scenario's initial-design size, or None if it cannot be read here."""
+def _warn_below_design(spec, probes):
+    """Say so when a budget is below the scenario's initial design (a bad
+    scenario is left for the run to name)."""
     from models.errors import ScenarioError
     from models.scenarios import load_scenario
 
     try:
-        return load_scenario(spec).n_initial
+        design = load_scenario(spec).n_initial
     except (ScenarioError, OSError):
-        return None
+        return
+    if probes < design:
+        print(
+            f"palpate run: warning: {probes} probes are fewer than the scenario's "
+            f"{design}-probe initial design: no probe of the strategy will run, and the map "
+            "and the registration rest on part of the design",
+            file=sys.stderr,
+        )
 
 
 def cmd_run(args):
     """Simulate the palpation station on a scenario (a name or a file)."""
     from diagrams.session import run_session
 
+    if args.probes is not None:
+        _warn_below_design(args.scenario, args.probes)
     try:
         summary, outputs = run_session(
             args.scenario,
@@ -518,14 +528,6 @@ def cmd_run(args):
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
         return 2
-    design = _scenario_design(args.scenario)
-    if design is not None and summary["probes"] < design:
-        print(
-            f"palpate run: warning: {summary['probes']} probes are fewer than the scenario's "
-            f"{design}-probe initial design: no probe of the strategy ran, and the map and "
-            "the registration rest on part of the design",
-            file=sys.stderr,
-        )
     rms = summary["registration_rms_mm"]
     m = summary["map"]
     t = summary["timings_s"]
@@ -559,7 +561,8 @@ def cmd_sweep(args):
                 f"palpate sweep: warning: {err}: its tasks will fail and be recorded",
                 file=sys.stderr,
             )
-    n_tasks = len(sweep.tasks())
+    tasks = sweep.tasks()
+    n_tasks = len(tasks)
     if n_tasks > LARGE_SWEEP_TASKS and not args.yes:
         print(
             f"palpate sweep: error: {args.sweep} expands to {n_tasks} tasks (more than "
@@ -587,7 +590,7 @@ def cmd_sweep(args):
     status = sweep_report.main([outcome.results])
     from diagrams.sweep import read_results
 
-    ids = {t.task_id for t in sweep.tasks()}
+    ids = {t.task_id for t in tasks}
     failed = [
         r for r in read_results(outcome.results) if r["task_id"] in ids and r["status"] != "ok"
     ]
@@ -858,24 +861,29 @@ def _check_outputs(args):
         )
     if os.path.isdir(log):
         return f"{log} is a folder, where the probe log would be written: remove it"
-    parent = out
-    while parent and not os.path.exists(parent):
-        parent = os.path.dirname(parent)
-    if parent and not os.path.isdir(parent):
-        return f"--out {out}: {parent} is a file, not a folder"
-    if not os.access(parent or ".", os.W_OK | os.X_OK):
-        return f"cannot write in {parent or '.'} (for --out {out}): choose a writable folder"
+    problem = _folder_problem("--out", out, out)
+    if problem:
+        return problem
     html = getattr(args, "meshcat_html", None)
     if html:
         if os.path.isdir(html):
             return f"--meshcat-html {html} is a folder: name the HTML file to write"
-        folder = os.path.dirname(os.path.abspath(html))
-        while not os.path.exists(folder):
-            folder = os.path.dirname(folder)
-        if not os.path.isdir(folder):
-            return f"--meshcat-html {html}: {folder} is a file, not a folder"
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f"--meshcat-html {html}: cannot write in {folder}"
+        return _folder_problem("--meshcat-html", html, os.path.dirname(os.path.abspath(html)))
+    return None
+
+
+def _folder_problem(flag, path, folder):
+    """What stops ``folder`` (for ``flag path``) being made and written in, or None.
+
+    Its nearest existing ancestor must be a folder this process can write in.
+    """
+    folder = os.path.abspath(folder)
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        return f"{flag} {path}: {folder} is a file, not a folder"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"{flag} {path}: cannot write in {folder}: choose a writable folder"
     return None
 
 
