@@ -16,29 +16,37 @@ on the ones each probed) and the stiff-region IoU, mean over the seeds.
 """
 
 import argparse
+import functools
 import os
 import time
 
 import numpy as np
 
 
-def run(fraction, seed, n_probes):
+@functools.cache
+def _phantom():
+    """The phantom's CAD surface, made once for all the runs."""
     from models.organs import phantom_organ
+    from systems.estimation.surface import SurfaceModel
+
+    return SurfaceModel(phantom_organ())
+
+
+def run(fraction, seed, n_probes):
     from systems.estimation.acquisition import JointStrategy
     from systems.estimation.loop import EstimatorConfig, PalpationLoop
     from systems.estimation.metrics import map_metrics, registration_rms
     from systems.estimation.pose import invert, transform_points
-    from systems.estimation.surface import SurfaceModel
     from systems.estimation.synthetic import (
         PAPER_NOISE,
         PAPER_X_CR,
         artery_stiffness,
+        probe_where_aimed,
         roi_over_apex,
-        simulate_probes,
         surface_below,
     )
 
-    surface = SurfaceModel(phantom_organ())
+    surface = _phantom()
     roi = roi_over_apex(PAPER_X_CR)
     config = EstimatorConfig(strategy="joint")
     loop = PalpationLoop(
@@ -49,12 +57,7 @@ def run(fraction, seed, n_probes):
         strategy=JointStrategy(pose_fraction=fraction),
     )
     rng = np.random.default_rng(seed)
-    for k in range(n_probes):
-        target = loop.next_target()
-        (record,) = simulate_probes(
-            surface, PAPER_X_CR, target[None], artery_stiffness, rng=rng, first_id=k, **PAPER_NOISE
-        )
-        loop.observe(record)
+    probe_where_aimed(loop, surface, PAPER_X_CR, n_probes, artery_stiffness, rng, PAPER_NOISE)
     hits, _, hit = surface_below(surface, PAPER_X_CR, roi.grid(n=20))
     common = transform_points(invert(PAPER_X_CR), hits[hit])
     rms = registration_rms(loop.registration.transform, PAPER_X_CR, common)

@@ -204,8 +204,8 @@ def cmd_demo(args):
         PAPER_NOISE,
         PAPER_X_CR,
         artery_stiffness,
+        probe_where_aimed,
         roi_over_apex,
-        simulate_probes,
         surface_below,
     )
 
@@ -228,13 +228,9 @@ def cmd_demo(args):
         os.remove(log_path)
     t0 = time.perf_counter()
     with ProbeLogWriter(log_path) as log:
-        for k in range(args.probes):
-            target = loop.next_target()
-            (record,) = simulate_probes(
-                surface, X_CR, target[None], artery_stiffness, rng=rng, first_id=k, **noise
-            )
-            log.write(record)
-            loop.observe(record)
+        probe_where_aimed(
+            loop, surface, X_CR, args.probes, artery_stiffness, rng, noise, on_record=log.write
+        )
     t_probe = time.perf_counter() - t0
     result = loop.registration
     if result is None:

@@ -183,6 +183,32 @@ def simulate_probes(
     return records
 
 
+def probe_where_aimed(loop, surface, X_CR, n, stiffness, rng=None, noise=None, on_record=None):
+    """Run a palpation loop for ``n`` probes, each answered by ``simulate_probes``.
+
+    Args:
+        loop: A ``PalpationLoop`` (its ``next_target`` and ``observe``).
+        surface, X_CR, stiffness, rng: As ``simulate_probes``'s.
+        noise: ``simulate_probes``'s noise keywords (e.g. ``PAPER_NOISE``).
+        on_record: Called with each record before the loop sees it (a
+            probe log written as it goes).
+
+    Returns:
+        The records, in order.
+    """
+    records = []
+    for k in range(n):
+        target = loop.next_target()
+        (record,) = simulate_probes(
+            surface, X_CR, target[None], stiffness, rng=rng, first_id=k, **(noise or {})
+        )
+        if on_record is not None:
+            on_record(record)
+        loop.observe(record)
+        records.append(record)
+    return records
+
+
 def artery_stiffness(
     points_C, base=500.0, contrast=5.0, width=3e-3, start=(-0.03, -0.015), end=(0.03, 0.015)
 ):
