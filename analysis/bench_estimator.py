@@ -97,11 +97,11 @@ def loop_update_times(surface, X_CR, roi, strategy, gp, n=119, seed=0):
     config = EstimatorConfig(strategy=strategy, grid_n=100, gp_hyperparameters=gp)
     loop = PalpationLoop(roi, surface=surface, config=config, seed=seed)
     rng = np.random.default_rng(seed)
-    register = loop._register
     times = []
     for k in range(n):
         if loop.registration is not None:
-            loop._register = lambda: None  # kept from its first fit (see the docstring)
+            # Kept from its first fit (see the docstring): no more registrations.
+            loop._register = lambda: None
         t0 = time.perf_counter()
         target = loop.next_target()
         t1 = time.perf_counter()
@@ -113,7 +113,6 @@ def loop_update_times(surface, X_CR, roi, strategy, gp, n=119, seed=0):
         t3 = time.perf_counter()
         if k >= 19:
             times.append((t1 - t0) + (t3 - t2))
-    loop._register = register
     return np.array(times)
 
 
