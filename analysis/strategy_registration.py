@@ -15,6 +15,7 @@ best strategy's and its IoU within 0.05 of the best map strategy's.
 """
 
 import argparse
+import functools
 import os
 from concurrent.futures import ProcessPoolExecutor
 
@@ -24,10 +25,20 @@ from diagrams.sweep.report import label_strategies
 from diagrams.sweep.results import read_results
 
 
+@functools.cache
+def _organ(target):
+    """The scenario's organ mesh, made once per worker (the drawn pose moves the
+    organ, not its shape)."""
+    from models.scenarios import load_scenario, organ_mesh
+
+    return organ_mesh(load_scenario(target))
+
+
 def register_prefix(task):
     """(row key, RMS mm or None, error) of one run's first ``n`` probes."""
     key, target, seed, log, n = task
-    from models.scenarios import X_CR, load_scenario, organ_mesh, realize_pose
+    from models.cad import cad_model
+    from models.scenarios import X_CR, load_scenario, realize_pose
     from systems.estimation.errors import RegistrationError
     from systems.estimation.loop import distinct, is_usable
     from systems.estimation.metrics import registration_rms
@@ -37,7 +48,8 @@ def register_prefix(task):
 
     scenario = realize_pose(load_scenario(target), seed)
     records = distinct([r for r in read_probe_log(log)[:n] if is_usable(r)])
-    surface = SurfaceModel(organ_mesh(scenario))
+    # The CAD model the session's estimator had (diagrams.station).
+    surface = SurfaceModel(cad_model(_organ(target), scenario.cad, seed))
     try:
         result = register(surface, records)
     except RegistrationError as err:
