@@ -91,7 +91,14 @@ def sessions(out):
     for fidelity in ("dynamic", "quasistatic"):
         t0 = time.perf_counter()
         summary, _ = run_session(
-            "silicone_artery", 119, fidelity, "ei", 0, os.path.join(out, fidelity), progress=False
+            "silicone_artery",
+            119,
+            fidelity,
+            "ei",
+            0,
+            os.path.join(out, fidelity),
+            progress=False,
+            overwrite=True,
         )
         t = summary["timings_s"]
         rows.append(

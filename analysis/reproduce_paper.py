@@ -195,7 +195,9 @@ def figure_2(path, work, reuse=False, fidelity="quasistatic"):
                 with open(os.path.join(out, "summary.json")) as f:
                     summary = json.load(f)
             else:
-                summary, _ = run_session(name, 119, fidelity, strategy, 0, out, progress=False)
+                summary, _ = run_session(
+                    name, 119, fidelity, strategy, 0, out, progress=False, overwrite=True
+                )
             rows.append((name, strategy, summary["map"]))
             grid = np.loadtxt(os.path.join(out, "ground_truth.csv"), delimiter=",", skiprows=1)
             truth = grid
@@ -624,7 +626,9 @@ def main(argv=None):
             with open(done) as f:
                 summary = json.load(f)
         else:
-            summary, _ = run_session(name, None, args.fidelity, "ei", 0, work, progress=False)
+            summary, _ = run_session(
+                name, None, args.fidelity, "ei", 0, work, progress=False, overwrite=True
+            )
         summaries[EXAMPLES[name]] = summary
         e = EXAMPLES[name]
         for figure in ("registration", "ground_truth", "estimate"):

@@ -504,8 +504,17 @@ def _warn_below_design(spec, probes):
 
 def cmd_run(args):
     """Simulate the palpation station on a scenario (a name or a file)."""
-    from diagrams.session import run_session
+    from diagrams.session import resume_session, run_session
 
+    if args.resume is not None:
+        return _cmd_resume(args, resume_session)
+    if args.scenario is None:
+        print(
+            "palpate run: error: name the scenario to run (palpate scenarios lists them), "
+            "or --resume DIR to continue a session",
+            file=sys.stderr,
+        )
+        return 2
     if args.probes is not None:
         _warn_below_design(args.scenario, args.probes)
     try:
@@ -520,10 +529,64 @@ def cmd_run(args):
             deformation=args.deformation,
             registration=args.registration,
             meshcat_host=args.meshcat_host,
+            overwrite=args.overwrite,
         )
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
         return 2
+    _print_run(args, summary, outputs)
+    return 0
+
+
+# palpate run's settings that a resumed session takes from its session.json.
+_SESSION_FLAGS = (
+    ("scenario", None),
+    ("--strategy", None),
+    ("--seed", 0),
+    ("--fidelity", "dynamic"),
+    ("--out", "results/run"),
+    ("--deformation", None),
+    ("--registration", None),
+    ("--overwrite", False),
+)
+
+
+def _cmd_resume(args, resume_session):
+    given = [
+        flag
+        for flag, default in _SESSION_FLAGS
+        if getattr(args, flag.lstrip("-").replace("-", "_")) != default
+    ]
+    if given:
+        print(
+            f"palpate run: error: --resume takes the session's settings from "
+            f"{args.resume}/session.json; leave out {', '.join(given)} (only --probes, "
+            "--meshcat-html and --meshcat-host go with --resume)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        summary, outputs = resume_session(
+            args.resume,
+            probes=args.probes,
+            meshcat_html=args.meshcat_html,
+            meshcat_host=args.meshcat_host,
+        )
+    except ValueError as err:
+        print(f"palpate run: error: {err}", file=sys.stderr)
+        return 2
+    args.scenario, args.fidelity, args.seed, args.out = (
+        summary["scenario"],
+        summary["fidelity"],
+        summary["seed"],
+        args.resume,
+    )
+    print(f"resumed after probe {summary['resumed']['after_probes']} of {summary['probes']}")
+    _print_run(args, summary, outputs)
+    return 0
+
+
+def _print_run(args, summary, outputs):
     rms = summary["registration_rms_mm"]
     m = summary["map"]
     t = summary["timings_s"]
@@ -536,7 +599,6 @@ def cmd_run(args):
         f"F1 {m['f1']:.2f}; peak memory {summary['peak_memory_mb']:.0f} MB"
     )
     print(f"results in {args.out}: " + ", ".join(outputs))
-    return 0
 
 
 def cmd_sweep(args):
@@ -760,8 +822,15 @@ def make_parser():
     run = sub.add_parser("run", help="simulate the palpation station on a scenario")
     run.add_argument(
         "scenario",
+        nargs="?",
         help="a scenario name (see palpate scenarios), a scenario file FILE.yaml "
         "(one scenario), or FILE.yaml:NAME",
+    )
+    run.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the killed session in DIR from its probe log (its settings are "
+        "read from DIR/session.json; --probes may raise its budget)",
     )
     run.add_argument(
         "--probes",
@@ -845,6 +914,10 @@ def _check_outputs(args):
     probe log there is kept unless ``--overwrite`` says otherwise.
     """
     out = getattr(args, "out", None)
+    if getattr(args, "resume", None) is not None:
+        if not os.path.isdir(args.resume):
+            return f"--resume {args.resume} is not a folder: give the folder of the session"
+        return _folder_problem("--resume", args.resume, args.resume)
     if out is None or args.command not in ("demo", "run", "replay"):
         return None
     if os.path.exists(out) and not os.path.isdir(out):

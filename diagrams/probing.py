@@ -79,8 +79,15 @@ class ProbeRecordLogger(LeafSystem):
         self._done = self.DeclareVectorInputPort("probes_done", 1)
         self._state = self.DeclareAbstractState(Value(_Records()))
         self.on_record = None  # called with (record, context) as each record is written
+        # Called with (record, context) just before a record is written: a
+        # resumable session saves what the log does not hold (the prober's
+        # noise state) there, so a log never holds a probe it cannot resume after.
+        self.before_write = None
         self._log_path = log_path
-        self._writer = ProbeLogWriter(log_path, append=False) if log_path else None
+        # Opened at the first record: a new session's log must not exist yet
+        # (ProbeLogWriter refuses to mix logs), a resumed one's is appended to.
+        self._writer = None
+        self._resumed = False
         self._written = 0
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Collect)
         self.DeclarePeriodicPublishEvent(period, 0.0, self.Write)
@@ -111,19 +118,31 @@ class ProbeRecordLogger(LeafSystem):
     def Write(self, context):
         records = self._records(context)
         if len(records) < self._written:  # another simulation of this diagram
-            if self._writer is not None:
+            if self._log_path is not None:
                 raise RuntimeError(
                     f"the probe log {self._log_path} holds another simulation's records: "
                     "build a new station (with its own log_path) for each simulation"
                 )
             self._written = 0
         for record in records[self._written :]:
-            if self._writer is not None:
+            if self.before_write is not None:
+                self.before_write(record, context)
+            if self._log_path is not None:
+                if self._writer is None:
+                    self._writer = ProbeLogWriter(self._log_path, append=self._resumed)
                 self._writer.write(record)
             if self.on_record is not None:
                 self.on_record(record, context)
         self._written = len(records)
         return EventStatus.Succeeded()
+
+    def SetRecords(self, context, records):
+        """Set the logger's state in ``context`` to a resumed session's
+        ``records``, already in its log: the log is appended to from the
+        next record on, and ``records`` reports them all."""
+        self._resumed = True
+        context.get_mutable_abstract_state(self._state).set_value(_Records(records))
+        self._written = len(records)
 
     def records(self, root_context):
         """The records logged in a simulation, from its root context."""
@@ -132,6 +151,7 @@ class ProbeRecordLogger(LeafSystem):
     def close(self):
         if self._writer is not None:
             self._writer.close()
+            self._writer = None
 
 
 @dataclass
@@ -337,14 +357,18 @@ def budget_monitor(diagram, n_probes):
     return monitor
 
 
-def run_probes(probing, n_probes, start=None, time_limit=None):
+def run_probes(probing, n_probes, start=None, time_limit=None, prepare=None):
     """Simulate until ``n_probes`` probes are done (a monitor ends it).
 
     Args:
         probing: A ProbingDiagram.
         n_probes: Probes to finish.
         start: Initial ball centre p_WB (default: above the first target).
-        time_limit: Simulated-time bound, s (default: the probes' limits).
+        time_limit: Simulated-time bound, s (default: the probes' limits),
+            from the start.
+        prepare: Optional callable given the root context before the
+            simulator initializes (e.g. to set a resumed session's state
+            and start time); ``n_probes`` counts the probes it set as done.
 
     Returns:
         (records, simulator); ``probing.extra`` gets ``setup_s`` (creating
@@ -363,11 +387,14 @@ def run_probes(probing, n_probes, start=None, time_limit=None):
         start = np.array([0.0, 0.0, probing.config.safe_height_m])
     probing.plant.SetPositions(plant_context, probing.robot, start)
     probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), start)
+    if prepare is not None:
+        prepare(context)
+    remaining = max(n_probes - len(probing.logger.records(context)), 0)
     simulator.set_monitor(budget_monitor(probing.diagram, n_probes))
-    limit = time_limit or n_probes * (probing.config.time_limit_s + 2.0)
+    limit = time_limit or remaining * (probing.config.time_limit_s + 2.0)
     simulator.Initialize()
     t1 = time.perf_counter()
-    simulator.AdvanceTo(limit)
+    simulator.AdvanceTo(context.get_time() + limit)
     probing.extra["setup_s"] = t1 - t0
     probing.extra["advance_s"] = time.perf_counter() - t1
     probing.logger.close()

@@ -78,8 +78,16 @@ def run_session(
     figures=True,
     gp_hyperparameters=None,
     meshcat_host=None,
+    overwrite=False,
+    resume=False,
 ):
     """One palpation session on a named scenario, with all its outputs.
+
+    The session is resumable: beside its probe log (written as it goes) it
+    writes ``session.json`` (what it is: the arguments below, resolved) at
+    the start and ``checkpoints.jsonl`` (a line before each probe is
+    logged: the simulated time, the quasistatic prober's noise state), and
+    ``resume_session(out)`` continues it after a kill.
 
     Args:
         scenario_name: A scenario's name (``palpate scenarios``), or a
@@ -100,12 +108,19 @@ def run_session(
             ``estimator.gp_hyperparameters``).
         meshcat_host: The interface the recording's Meshcat listens on
             (None: 127.0.0.1, this machine only; "*": every interface).
+        overwrite: Replace an earlier session's probe log in ``out``
+            (refused otherwise).
+        resume: Continue the session whose probe log, ``session.json`` and
+            ``checkpoints.jsonl`` are in ``out`` (use ``resume_session``,
+            which reads the arguments from there).
 
     Returns:
         (summary dict, as written to summary.json; list of what was written).
 
     Raises:
         ScenarioError: for an unknown scenario (naming the valid ones).
+        SessionError: for an earlier probe log in ``out`` without
+            ``overwrite``, or a session that cannot be resumed (saying why).
         ValueError: for a budget below 1.
     """
     from diagrams.station import MakePalpationStation, RunPalpation
@@ -132,10 +147,35 @@ def run_session(
     n = probes if probes is not None else scenario.n_initial + scenario.n_probes
     if n < 1:
         raise ValueError(f"the probe budget must be at least 1, not {n}")
-    os.makedirs(out, exist_ok=True)
+    arguments = {
+        "scenario": scenario_name,
+        "scenario_file_sha256": _scenario_digest(scenario_name),
+        "probes": n,
+        "fidelity": fidelity,
+        "strategy": strategy,
+        "seed": int(seed),
+        "deformation": deformation,
+        "registration": registration,
+        "gp_hyperparameters": gp_hyperparameters,
+        "figures": bool(figures),
+    }
     log_path = os.path.join(out, "probes.csv")
-    if os.path.exists(log_path):
-        os.remove(log_path)  # a new run's outputs replace the last run's in --out
+    checkpoints_path = os.path.join(out, CHECKPOINTS_FILE)
+    resumed = None
+    if resume:
+        resumed = _resumable(out, arguments)
+    elif os.path.exists(log_path):
+        if not overwrite:
+            raise SessionError(
+                f"{log_path} holds an earlier session's probe log: pass overwrite=True "
+                "(--overwrite) to replace it, resume it (--resume), or use another folder"
+            )
+        os.remove(log_path)
+    os.makedirs(out, exist_ok=True)
+    if resumed is None:
+        write_json(os.path.join(out, SESSION_FILE), {"format": SESSION_FORMAT, **arguments})
+        with open(checkpoints_path, "w"):
+            pass  # a new session's checkpoints start empty
     meshcat = None
     if meshcat_html:
         from diagrams.recording import DEFAULT_MESHCAT_HOST, look_at_organ, make_meshcat
@@ -163,6 +203,8 @@ def run_session(
     X_true = X_CR(scenario)
     estimator = station.estimator
     bar = progress_bar(n, f"{scenario_name} {fidelity} {strategy}", disable=not progress)
+    if resumed is not None:
+        bar.update(len(resumed[0]))
 
     def on_record(record, context):
         # The estimate as it stands when the record is logged (it takes the
@@ -185,9 +227,20 @@ def run_session(
     if meshcat is not None:
         meshcat.StartRecording(frames_per_second=10.0, set_visualizations_while_recording=False)
     try:
-        records, estimate, simulator = RunPalpation(
-            station, n, on_record=on_record if progress else None
-        )
+        with open(checkpoints_path, "a") as checkpoints:
+
+            def on_checkpoint(checkpoint):
+                checkpoints.write(json.dumps(checkpoint.to_dict()) + "\n")
+                checkpoints.flush()
+                os.fsync(checkpoints.fileno())
+
+            records, estimate, simulator = RunPalpation(
+                station,
+                n,
+                on_record=on_record if progress else None,
+                on_checkpoint=on_checkpoint,
+                resume=resumed,
+            )
     finally:
         bar.close()
     t_run = time.perf_counter() - t0 - t_build - t_truth
@@ -291,6 +344,15 @@ def run_session(
             "estimator_per_probe_max": float(np.max(latency)) if len(latency) else None,
         },
         "peak_memory_mb": _peak_memory_mb(),
+        # A resumed session: the probes it found in its log (its summary is
+        # otherwise the uninterrupted session's, timings aside).
+        "resumed": None
+        if resumed is None
+        else {
+            "after_probes": len(resumed[0]),
+            "noise_state_restored": resumed[1] is not None and resumed[1].noise_state is not None,
+            "replay_s": station.extra.get("replay_s"),
+        },
         # The tissue's tetrahedral meshes (from the mesh cache; the default
         # mesher is not deterministic, so a fresh cache may mesh anew).
         "tissue_meshes": {
@@ -362,6 +424,152 @@ def run_session(
         outputs.append(f"the recording {meshcat_html}")
     write_json(os.path.join(out, "summary.json"), summary)
     return summary, outputs
+
+
+def resume_session(out, probes=None, progress=True, meshcat_html=None, meshcat_host=None):
+    """Continue a killed ``run_session`` from what it left in ``out``.
+
+    The session's arguments come from its ``session.json``; its estimator
+    is rebuilt from its probe log, and the simulation goes on after the
+    last logged probe (``diagrams.station.RunPalpation``). In the
+    quasistatic fidelity the resumed session ends with the summary and the
+    probe log the uninterrupted one would have (timings aside): the
+    strategy's random choices replay with the log, and the sensor noise
+    goes on from the last probe's checkpoint. In the dynamic fidelity the
+    robot starts the next probe from its safe height and the sensors draw
+    their noise afresh.
+
+    Args:
+        out: The session's folder.
+        probes: A new probe budget (None: the session's), at least the
+            probes already logged.
+        progress, meshcat_html, meshcat_host: As for ``run_session`` (a
+            recording shows the resumed part).
+
+    Raises:
+        SessionError: for a folder that holds no resumable session, a
+            scenario file changed since, or a budget below what is logged.
+    """
+    arguments = _read_session(out)
+    if probes is not None:
+        arguments["probes"] = int(probes)
+    arguments.pop("scenario_file_sha256")
+    return run_session(
+        arguments.pop("scenario"),
+        out=out,
+        progress=progress,
+        meshcat_html=meshcat_html,
+        meshcat_host=meshcat_host,
+        resume=True,
+        **arguments,
+    )
+
+
+class SessionError(ValueError):
+    """A session folder that cannot be written or resumed; says why and what to do."""
+
+
+SESSION_FILE = "session.json"
+SESSION_FORMAT = "palpate-session/1"
+CHECKPOINTS_FILE = "checkpoints.jsonl"
+
+
+def _scenario_digest(scenario_name):
+    """The SHA-256 of the scenario's file (a resumed session must run the same one)."""
+    import hashlib
+
+    from models.scenarios import split_scenario_spec
+
+    filename, _ = split_scenario_spec(scenario_name)
+    with open(filename, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def _read_session(out):
+    path = os.path.join(out, SESSION_FILE)
+    if not os.path.isfile(path):
+        raise SessionError(
+            f"{out} holds no {SESSION_FILE}: it is not a session folder that palpate run "
+            "wrote (or it was written before sessions could be resumed); start a new run"
+        )
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SessionError(f"{path} cannot be read ({err}): start a new run") from None
+    if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
+        raise SessionError(f"{path} is not a {SESSION_FORMAT} session file: start a new run")
+    keys = (
+        "scenario",
+        "scenario_file_sha256",
+        "probes",
+        "fidelity",
+        "strategy",
+        "seed",
+        "deformation",
+        "registration",
+        "gp_hyperparameters",
+        "figures",
+    )
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise SessionError(f"{path} lacks {', '.join(missing)}: start a new run")
+    return {k: data[k] for k in keys}
+
+
+def _resumable(out, arguments):
+    """(records, the Checkpoint after the last) of the session in ``out``.
+
+    Raises:
+        SessionError: when the folder's session is not this one, its
+            scenario file changed, or its log holds more than the budget.
+    """
+    from diagrams.station import Checkpoint
+    from systems.estimation.probe_log import read_probe_log
+
+    stored = _read_session(out)
+    if stored["scenario_file_sha256"] != arguments["scenario_file_sha256"]:
+        raise SessionError(
+            f"the scenario file of {arguments['scenario']!r} changed since the session in "
+            f"{out} began: its probes would not continue the same session; start a new run"
+        )
+    for key, value in arguments.items():
+        if key != "probes" and stored[key] != value:
+            raise SessionError(
+                f"the session in {out} has {key} {stored[key]!r}, not {value!r}: resume it "
+                "as it was (palpate run --resume reads its settings)"
+            )
+    log_path = os.path.join(out, "probes.csv")
+    records = read_probe_log(log_path) if os.path.exists(log_path) else []
+    if len(records) > arguments["probes"]:
+        raise SessionError(
+            f"{log_path} holds {len(records)} probes, more than the budget of "
+            f"{arguments['probes']}: give --probes {len(records)} or more"
+        )
+    checkpoint = None
+    path = os.path.join(out, CHECKPOINTS_FILE)
+    lines = []
+    if os.path.exists(path):
+        with open(path) as f:
+            lines = f.read().splitlines()
+    for i, line in enumerate(lines):
+        try:
+            entry = Checkpoint.from_dict(json.loads(line))
+        except (ValueError, KeyError, TypeError):
+            if i == len(lines) - 1:
+                break  # the line being written when the session was killed
+            raise SessionError(
+                f"{path}, line {i + 1}, is not a checkpoint: start a new run"
+            ) from None
+        if records and entry.probe_id == records[-1].probe_id:
+            checkpoint = entry
+    if records and checkpoint is None:
+        print(
+            f"warning: {path} has no checkpoint after probe {records[-1].probe_id}: the "
+            "session resumes with its sensor noise drawn afresh",
+            file=sys.stderr,
+        )
+    return records, checkpoint
 
 
 def write_curve(path, curve, gp_samples):

@@ -274,14 +274,47 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
     return station
 
 
-def RunPalpation(station, n_probes, on_record=None):
+@dataclass
+class Checkpoint:
+    """What a resumed session needs beside its probe log, after one probe.
+
+    Attributes:
+        probe_id: The probe it follows.
+        time_s: The simulated time when its record was logged, s (the
+            resumed simulation starts there).
+        noise_state: The quasistatic prober's noise generator state
+            (``QuasistaticProber.GetNoiseState``), or None (the dynamic
+            fidelity's sensors draw afresh).
+    """
+
+    probe_id: int
+    time_s: float
+    noise_state: dict = None
+
+    def to_dict(self):
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data):
+        return cls(int(data["probe_id"]), float(data["time_s"]), data.get("noise_state"))
+
+
+def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=None):
     """Simulate the station until ``n_probes`` probes are done.
 
     Args:
         station: A PalpationStation.
-        n_probes: The probe budget.
+        n_probes: The probe budget (a resumed session's included).
         on_record: Called with (record, the simulator's root context) as
             each probe is logged.
+        on_checkpoint: Called with a ``Checkpoint`` just before each probe
+            is logged (so a log never holds a probe without one).
+        resume: (records, Checkpoint after the last of them, or None) of a
+            session to continue: the estimator rebuilt from the records
+            (``PalpationEstimator.SetRecords``), the prober and the logger
+            set to after them, the simulation started at the checkpoint's
+            time. In the quasistatic fidelity, with the checkpoint, the
+            session then goes on exactly as it would have uninterrupted.
 
     Returns:
         (records, the estimator's final estimate dict (None without an
@@ -293,19 +326,28 @@ def RunPalpation(station, n_probes, on_record=None):
         station.logger.on_record = lambda record, _: on_record(
             record, station.extra["root_context"]
         )
+    station.logger.before_write = None
+    if on_checkpoint is not None:
+        station.logger.before_write = lambda record, _: on_checkpoint(_checkpoint(station, record))
+    prepare = None if resume is None else lambda context: _resume(station, context, *resume)
     if station.fidelity == "dynamic":
-        records, simulator = run_probes(station.probing, n_probes)
+        records, simulator = run_probes(station.probing, n_probes, prepare=prepare)
     else:
         t0 = time.perf_counter()
         simulator = Simulator(station.diagram)
         context = simulator.get_mutable_context()
         station.extra["root_context"] = context
+        if prepare is not None:
+            prepare(context)
+        remaining = n_probes - len(station.logger.records(context))
         simulator.set_monitor(budget_monitor(station.diagram, n_probes))
         simulator.Initialize()
         t1 = time.perf_counter()
         # A probe per prober period, and an extra period where a probe
         # waits for its predecessor's record to be taken in.
-        simulator.AdvanceTo(2 * (n_probes + 2) * QUASISTATIC_PERIOD_S)
+        simulator.AdvanceTo(
+            context.get_time() + 2 * (max(remaining, 0) + 2) * QUASISTATIC_PERIOD_S
+        )
         station.extra["setup_s"] = t1 - t0
         station.extra["advance_s"] = time.perf_counter() - t1
         station.logger.close()
@@ -318,7 +360,39 @@ def RunPalpation(station, n_probes, on_record=None):
     return records, estimate, simulator
 
 
+def _checkpoint(station, record):
+    root = station.extra["root_context"]
+    noise = None
+    if station.fidelity == "quasistatic":
+        noise = station.prober.GetNoiseState(station.prober.GetMyContextFromRoot(root))
+    return Checkpoint(record.probe_id, root.get_time(), noise)
+
+
+def _resume(station, context, records, checkpoint):
+    """Set a new simulation's ``context`` to after a session's ``records``."""
+    records = list(records)
+    if checkpoint is not None:
+        if records and checkpoint.probe_id != records[-1].probe_id:
+            raise ValueError(
+                f"the checkpoint follows probe {checkpoint.probe_id}, the log ends with "
+                f"probe {records[-1].probe_id}"
+            )
+        context.SetTime(checkpoint.time_s)
+    elif records:
+        times = records[-1].times
+        context.SetTime(float(np.nanmax(times)) if np.any(np.isfinite(times)) else 0.0)
+    noise = None if checkpoint is None else checkpoint.noise_state
+    prober = station.prober
+    prober.SetResumeState(prober.GetMyMutableContextFromRoot(context), records, noise)
+    station.logger.SetRecords(station.logger.GetMyMutableContextFromRoot(context), records)
+    if station.estimator is not None:
+        station.extra["replay_s"] = station.estimator.SetRecords(
+            station.estimator.GetMyMutableContextFromRoot(context), records
+        )
+
+
 __all__ = [
+    "Checkpoint",
     "FIDELITIES",
     "MakePalpationStation",
     "MakeProbingStation",

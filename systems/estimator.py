@@ -98,14 +98,15 @@ class PalpationEstimator(LeafSystem):
         probe_radius=0.0,
     ):
         super().__init__()
-        loop = PalpationLoop(
-            roi,
+        self._loop_args = dict(
+            roi=roi,
             surface=surface,
             config=config,
             seed=seed,
             n_initial=n_initial,
             probe_radius=probe_radius,
         )
+        loop = PalpationLoop(**self._loop_args)
         first = loop.next_target()
         self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
         self._done = self.DeclareVectorInputPort("probes_done", 1)
@@ -127,6 +128,24 @@ class PalpationEstimator(LeafSystem):
 
     def _read(self, context):
         return context.get_abstract_state(self._state).get_value().read()
+
+    def SetRecords(self, context, records):
+        """Set the estimator's state in ``context`` to what it knew after
+        ``records`` (a resumed session's log): its loop, built anew with
+        this estimator's settings and seed, replays them
+        (``PalpationLoop.replay``), so the next target is the one the
+        session would have chosen.
+
+        Returns:
+            The wall time of the replay, s.
+        """
+        t0 = time.perf_counter()
+        loop = PalpationLoop(**self._loop_args)
+        target = loop.replay(records)
+        state = EstimatorState(loop, np.r_[target, 0.0])
+        state.write()["seen"] = len(records)
+        context.get_mutable_abstract_state(self._state).set_value(state)
+        return time.perf_counter() - t0
 
     def CalcTarget(self, context, output):
         output.SetFromVector(self._read(context)["target"])

@@ -171,6 +171,25 @@ class QuasistaticProber(LeafSystem):
     def _read(self, context):
         return context.get_abstract_state(self._state).get_value()
 
+    def GetNoiseState(self, context):
+        """The sensor noise generator's state in ``context`` (JSON-able): with
+        ``SetResumeState`` a resumed session draws the noise the
+        uninterrupted one would have drawn."""
+        return self._read(context).rng.bit_generator.state
+
+    def SetResumeState(self, context, records, noise_state=None):
+        """Set the prober's state in ``context`` to after ``records`` (a
+        resumed session's log): that many probes done, the last one's record
+        on the port, and the noise generator as ``GetNoiseState`` gave it
+        after the last of them (None: drawn afresh from the seed, so the
+        noise differs from the uninterrupted session's)."""
+        s = copy.deepcopy(self._read(context))
+        s.done = len(records)
+        s.record = records[-1] if records else None
+        if noise_state is not None:
+            s.rng.bit_generator.state = noise_state
+        context.get_mutable_abstract_state(self._state).set_value(s)
+
     def Update(self, context, state):
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()
         if int(self._observed.Eval(context)[0]) < s.done:

@@ -23,6 +23,8 @@ Frames: W the world (= the robot frame R). The ball centre is B; measured
 positions are p_WB, forces are the tissue's force on the probe in W axes.
 """
 
+import copy
+
 import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -183,6 +185,18 @@ class ProbeSequencer(LeafSystem):
             output.SetFromVector(value)
 
         return calc
+
+    def SetResumeState(self, context, records, noise_state=None):
+        """Set the sequencer's state in ``context`` to after ``records`` (a
+        resumed session's log): that many probes done, the last one's record
+        on the port, waiting to start the next probe from where the robot
+        is. (``noise_state`` is for the quasistatic prober's interface: the
+        dynamic sensors draw their noise afresh.)"""
+        s = copy.deepcopy(context.get_abstract_state(self._state).get_value())
+        s["done"] = len(records)
+        s["probe_id"] = len(records)
+        s["record"] = records[-1] if records else None
+        context.get_mutable_abstract_state(self._state).set_value(s)
 
     def CalcRecord(self, context, output):
         output.set_value(context.get_abstract_state(self._state).get_value()["record"])

@@ -56,6 +56,7 @@ def _run_scenario(task, out, checkpoints, iou_target):
         deformation=task.deformation,
         figures=False,
         gp_hyperparameters=task.gp,
+        overwrite=True,  # the task's own folder: a task run again starts anew
     )
     curve = _read_curve(os.path.join(out, "curve.csv"))
     n0 = summary["map"]["initial_design"]

@@ -222,6 +222,38 @@ class PalpationLoop:
         self.desired = []
         self.gp_samples = []
 
+    def replay(self, records):
+        """Take in a session's records as if they had been probed: the loop of a
+        resumed session.
+
+        Each record is observed after the ``next_target`` that aimed it, as
+        the session did (the strategy draws its random numbers there), so a
+        loop built with the session's settings and seed ends in the state
+        the session's had after these records, and proposes the target it
+        would have proposed next.
+
+        Args:
+            records: The records, in probing order, with probe ids
+                0, 1, ... continuing this loop's (a loop that has seen
+                none: from 0).
+
+        Returns:
+            The target after the last record, (x, y), m (it is pending:
+            ``observe`` its record next).
+
+        Raises:
+            ValueError: for probe ids out of order.
+        """
+        for record in records:
+            if record.probe_id != len(self.records):
+                raise ValueError(
+                    f"probe {record.probe_id} comes where probe {len(self.records)} "
+                    "was due: a session's records replay in probing order, each once"
+                )
+            self.next_target()
+            self.observe(record)
+        return self.next_target()
+
     def next_target(self, available=None):
         """The (x, y) to aim the next probe at, m (see the module docstring).
 
