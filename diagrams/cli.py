@@ -49,6 +49,51 @@ def _int_at_least(minimum, what):
 _SEED = _int_at_least(0, "a seed is a non-negative integer")
 
 
+def _number(what, minimum=None, maximum=None, above=None):
+    """An argparse type: a finite number within the bounds (exit 2 naming it otherwise)."""
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number ({what})") from None
+        if not np.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number ({what})")
+        if above is not None and value <= above:
+            raise argparse.ArgumentTypeError(f"{value:g} must be above {above:g} ({what})")
+        if minimum is not None and value < minimum:
+            raise argparse.ArgumentTypeError(f"{value:g} is below {minimum:g} ({what})")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"{value:g} is above {maximum:g} ({what})")
+        return value
+
+    return parse
+
+
+# An initial guess further than this from the tool frame's origin is in the
+# wrong units (the guess is in mm and degrees).
+_MAX_GUESS_MM = 1000.0
+_MAX_GUESS_DEG = 360.0
+
+
+def _initial_guess_problem(values):
+    """What is wrong with --initial-guess X Y Z TX TY TZ (None: nothing)."""
+    v = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(v)):
+        return f"--initial-guess {' '.join(map(str, values))}: every value must be finite"
+    if np.linalg.norm(v[:3]) > _MAX_GUESS_MM:
+        return (
+            f"--initial-guess: the shift {np.linalg.norm(v[:3]):.4g} mm is more than "
+            f"{_MAX_GUESS_MM:g} mm: the guess is in mm (x y z) and degrees"
+        )
+    if np.max(np.abs(v[3:])) > _MAX_GUESS_DEG:
+        return (
+            f"--initial-guess: an angle of {np.max(np.abs(v[3:])):.4g} degrees is more than "
+            f"{_MAX_GUESS_DEG:g}: the angles are in degrees"
+        )
+    return None
+
+
 def _register_result_json(result, mesh_path, probes_path):
     from systems.estimation.pose import pose_parameters_mm_deg
 
@@ -136,6 +181,11 @@ def cmd_register(args):
     from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
+    if args.initial_guess is not None:
+        problem = _initial_guess_problem(args.initial_guess)
+        if problem:
+            print(f"palpate register: error: {problem}", file=sys.stderr)
+            return 2
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
     surface = SurfaceModel.load(args.mesh, scale=scale)
     records = read_probe_log(args.probes)
@@ -289,20 +339,16 @@ def cmd_convert(args):
     from systems.estimation.probe_log import write_probe_log
     from systems.estimation.probing_data import load_probing_data
 
-    if (
-        os.path.exists(args.output)
-        and os.path.exists(args.input)
-        and os.path.samefile(args.input, args.output)
-    ):
-        print(
-            f"palpate convert: error: {args.output} is the input itself: name another "
-            "file for the probe log",
-            file=sys.stderr,
-        )
-        return 2
     dataset = load_probing_data(args.input)
     print(dataset.report(every_probe=not args.quiet))
-    write_probe_log(args.output, dataset.records)
+    # Written beside it and renamed over it: the output is whole or not there.
+    tmp = f"{args.output}.tmp{os.getpid()}"
+    try:
+        write_probe_log(tmp, dataset.records)
+        os.replace(tmp, args.output)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
     print(f"wrote {len(dataset.records)} probes ({len(dataset.usable)} usable) to {args.output}")
     return 0
 
@@ -694,6 +740,9 @@ def make_parser():
     reg.add_argument("--probes", required=True, help="probe log CSV (see README)")
     reg.add_argument("--out", required=True, help="result JSON to write")
     reg.add_argument(
+        "--overwrite", action="store_true", help="replace an existing result JSON at --out"
+    )
+    reg.add_argument(
         "--initial-guess",
         nargs=6,
         type=float,
@@ -709,13 +758,13 @@ def make_parser():
     )
     reg.add_argument(
         "--touch-noise-mm",
-        type=float,
+        type=_number("the touches' noise, mm", above=0.0),
         help="the touches' noise along the normal, mm, for the pose's uncertainty "
         "(default: estimated from the residuals)",
     )
     reg.add_argument(
         "--cad-error-mm",
-        type=float,
+        type=_number("the CAD model's RMS error, mm", minimum=0.0),
         default=0.0,
         help="the CAD model's RMS error along its normals, mm, as you know it (e.g. from "
         "the segmentation's validation): its part of the pose's uncertainty is reported "
@@ -723,14 +772,14 @@ def make_parser():
     )
     reg.add_argument(
         "--max-misalignment-deg",
-        type=float,
+        type=_number("a rotation bound in degrees, 0 for none", minimum=0.0, maximum=180.0),
         default=DEFAULT_MAX_MISALIGNMENT_DEG,
         help="robust method: answer only with a pose within this rotation of the initial "
         "guess (default %(default)g; 0: no bound)",
     )
     reg.add_argument(
         "--max-misalignment-mm",
-        type=float,
+        type=_number("a shift bound in mm, 0 for none", minimum=0.0),
         default=DEFAULT_MAX_MISALIGNMENT_M * 1e3,
         help="... and within this shift of the probes' centroid, mm (default %(default)g; "
         "0: no bound)",
@@ -773,6 +822,9 @@ def make_parser():
     conv.add_argument("input", help="ProbingData .mat file (mm, N)")
     conv.add_argument("output", help="probe log CSV to write (SI units)")
     conv.add_argument("--quiet", action="store_true", help="print the totals only")
+    conv.add_argument(
+        "--overwrite", action="store_true", help="replace an existing file at OUTPUT"
+    )
     conv.set_defaults(func=cmd_convert)
 
     rep = sub.add_parser(
@@ -914,6 +966,14 @@ def _check_outputs(args):
     probe log there is kept unless ``--overwrite`` says otherwise.
     """
     out = getattr(args, "out", None)
+    if args.command in ("register", "convert"):
+        return _file_output_problem(args, "--out" if args.command == "register" else "OUTPUT")
+    if args.command == "sweep":
+        if out is None:
+            return None
+        if os.path.exists(out) and not os.path.isdir(out):
+            return f"--out {out} is a file, not a folder: give a folder for the sweep"
+        return _folder_problem("--out", out, out)
     if getattr(args, "resume", None) is not None:
         if not os.path.isdir(args.resume):
             return f"--resume {args.resume} is not a folder: give the folder of the session"
@@ -939,6 +999,23 @@ def _check_outputs(args):
             return f"--meshcat-html {html} is a folder: name the HTML file to write"
         return _folder_problem("--meshcat-html", html, os.path.dirname(os.path.abspath(html)))
     return None
+
+
+def _file_output_problem(args, flag):
+    """What stops register or convert writing its one output file (None: nothing)."""
+    path = args.out if args.command == "register" else args.output
+    source = args.probes if args.command == "register" else args.input
+    if os.path.isdir(path):
+        return f"{flag} {path} is a folder: name the file to write"
+    if os.path.exists(path):
+        if os.path.exists(source) and os.path.samefile(source, path):
+            return f"{path} is the input itself: name another file to write"
+        if not args.overwrite:
+            return (
+                f"{path} exists (an earlier result): pass --overwrite to replace it, "
+                "or name another file"
+            )
+    return _folder_problem(flag, path, os.path.dirname(os.path.abspath(path)))
 
 
 def _folder_problem(flag, path, folder):

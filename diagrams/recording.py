@@ -36,7 +36,13 @@ def make_meshcat(host=DEFAULT_MESHCAT_HOST):
     """
     from pydrake.geometry import Meshcat, MeshcatParams
 
-    return Meshcat(MeshcatParams(host=host))
+    try:
+        return Meshcat(MeshcatParams(host=host))
+    except RuntimeError as err:
+        raise ValueError(
+            f"--meshcat-host {host}: Meshcat could not listen there ({err}): give an "
+            "address of this machine (127.0.0.1, the default, or '*' for every interface)"
+        ) from None
 
 
 def stiffness_colours(values, vmin, vmax, cmap="viridis"):

@@ -159,6 +159,13 @@ def run_session(
         "gp_hyperparameters": gp_hyperparameters,
         "figures": bool(figures),
     }
+    meshcat = None
+    if meshcat_html:  # first: a host it cannot listen on stops the run before it writes
+        from diagrams.recording import DEFAULT_MESHCAT_HOST, look_at_organ, make_meshcat
+        from models.scenarios import X_WC
+
+        meshcat = make_meshcat(meshcat_host or DEFAULT_MESHCAT_HOST)
+        look_at_organ(meshcat, X_WC(scenario)[:3, 3])
     log_path = os.path.join(out, "probes.csv")
     checkpoints_path = os.path.join(out, CHECKPOINTS_FILE)
     resumed = None
@@ -176,13 +183,6 @@ def run_session(
         write_json(os.path.join(out, SESSION_FILE), {"format": SESSION_FORMAT, **arguments})
         with open(checkpoints_path, "w"):
             pass  # a new session's checkpoints start empty
-    meshcat = None
-    if meshcat_html:
-        from diagrams.recording import DEFAULT_MESHCAT_HOST, look_at_organ, make_meshcat
-        from models.scenarios import X_WC
-
-        meshcat = make_meshcat(meshcat_host or DEFAULT_MESHCAT_HOST)
-        look_at_organ(meshcat, X_WC(scenario)[:3, 3])
     t0 = time.perf_counter()
     _, mesh, probe, truth = scenario_world(scenario_name, seed)
     t_truth = time.perf_counter() - t0

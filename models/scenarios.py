@@ -282,11 +282,65 @@ def LoadScenario(name=None, filename=SCENARIOS_FILE, data=None):
             scenario = yaml_load_typed(schema=Scenario, filename=filename, child_name=name)
     except RuntimeError as err:
         raise ScenarioError(f"scenario {label}: {err}") from None
+    except ScenarioError:
+        raise
+    except (ValueError, TypeError) as err:
+        # Drake's reader converts without saying where: find the field.
+        raw = yaml_load(data=data) if data is not None else _read_yaml(filename)
+        if isinstance(raw, dict) and name is not None:
+            raw = raw.get(name, {})
+        elif isinstance(raw, dict) and len(raw) == 1 and not is_single_scenario_file(raw):
+            raw = next(iter(raw.values()))  # a file of one named scenario
+        where = _mistyped_field(Scenario, raw)
+        raise ScenarioError(
+            f"scenario {label}: {where or 'a value'} is not of its type ({err}): "
+            "give a number where the field is a number (SI units)"
+        ) from None
     base = os.path.dirname(os.path.abspath(filename)) if data is None else os.getcwd()
     if scenario.organ.mesh_file and not os.path.isabs(scenario.organ.mesh_file):
         scenario.organ.mesh_file = os.path.normpath(os.path.join(base, scenario.organ.mesh_file))
     validate(scenario, label, base)
     return scenario
+
+
+def _mistyped_field(schema, raw, prefix=""):
+    """The dotted name of the first field of ``raw`` (parsed YAML) whose value
+    cannot be its ``schema`` field's number type, or None."""
+    if not dataclasses.is_dataclass(schema) or not isinstance(raw, dict):
+        return None
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        hint = hints.get(key)
+        name = f"{prefix}{key}"
+        if hint is None:
+            continue
+        if dataclasses.is_dataclass(hint):
+            found = _mistyped_field(hint, value, name + ".")
+            if found:
+                return found
+        elif hint in (float, int) and not _is_number(value, hint):
+            return name
+        elif typing.get_origin(hint) is list and isinstance(value, list):
+            args = typing.get_args(hint)
+            flat = np.array(value, dtype=object).ravel() if args else []
+            inner = args[0] if args else None
+            while typing.get_origin(inner) is list:
+                inner = typing.get_args(inner)[0]
+            if inner in (float, int) and not all(_is_number(v, inner) for v in flat):
+                return name
+    return None
+
+
+def _is_number(value, kind):
+    if isinstance(value, bool):
+        return False
+    if kind is int:
+        return isinstance(value, int)
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _require(ok, label, fieldname, message):

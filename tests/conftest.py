@@ -58,3 +58,21 @@ def make_slot(
         "NumPointsInDepth": np.array([[float(n)]]),
         "CompletionTime": np.array([[10.0]]),
     }
+
+
+# The bad-input suite's outcome per case (tests/test_bad_inputs.py), counted
+# at the end of the run.
+BAD_INPUT_OUTCOMES = pytest.StashKey[dict]()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    outcomes = config.stash.get(BAD_INPUT_OUTCOMES, None)
+    if not outcomes:
+        return
+    values = list(outcomes.values())
+    count = {k: values.count(k) for k in ("clear", "traceback", "silent", "unclear", "destroyed")}
+    terminalreporter.write_line(
+        f"bad inputs: {len(values)} cases, {count['clear']} clear errors, "
+        f"{count['traceback']} tracebacks, {count['silent']} silent wrong results, "
+        f"{count['unclear']} unclear messages, {count['destroyed']} with earlier results changed"
+    )

@@ -185,6 +185,24 @@ class ProbeLogWriter:
         self.close()
 
 
+def find_copy(records):
+    """(id, id) of the first two records with identical samples, or None.
+
+    Real repeats of a probe never agree to the bit (the sensors are noisy):
+    such a pair is a record copied, e.g. a log appended to itself under new
+    ids, and would count twice in the map and the registration.
+    """
+    seen = {}
+    for r in records:
+        if r.n_samples == 0:
+            continue
+        key = (r.positions.tobytes(), r.forces.tobytes())
+        if key in seen:
+            return seen[key], r.probe_id
+        seen[key] = r.probe_id
+    return None
+
+
 def write_probe_log(path, records):
     """Write records to a new log at ``path`` (replacing it)."""
     if os.path.exists(path):

@@ -192,6 +192,10 @@ def load_probing_data(path, variable="RESULTS", min_slope_t=3.0):
     path = os.fspath(path)
     if not os.path.exists(path):
         raise ProbingDataError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise ProbingDataError(
+            f"{path} is a folder: give the recorded data file itself (.mat, or a probe-log CSV)"
+        )
     try:
         import matio
     except ImportError as err:  # pragma: no cover - a dependency of the project
@@ -278,10 +282,18 @@ def dataset_from_log(path, min_slope_t=3.0):
     Returns:
         ProbingDataset; its ``accounts`` have one entry per record.
     """
-    from systems.estimation.probe_log import read_probe_log
+    from systems.estimation.probe_log import find_copy, read_probe_log
 
+    logged = read_probe_log(path)
+    copy = find_copy(logged)
+    if copy is not None:
+        raise ProbingDataError(
+            f"{path}: probes {copy[0]} and {copy[1]} have identical measurements: a "
+            "copied record, not a repeat probe (real repeats never agree to the bit), "
+            "which would count twice; remove the copies"
+        )
     records, accounts, fits = [], [], {}
-    for r in read_probe_log(path):
+    for r in logged:
         fit = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
         reasons = [r.note] if r.note else []
         outcome = "flagged" if reasons else "kept"

@@ -29,7 +29,7 @@ from systems.estimation.pose import (
     rotation_z,
     transform_points,
 )
-from systems.estimation.probe_log import USABLE_STATUSES
+from systems.estimation.probe_log import USABLE_STATUSES, find_copy
 from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
 from systems.estimation.surface import SurfaceModel
 
@@ -548,18 +548,13 @@ def _first_nonfinite(r):
 
 
 def _check_copies(records):
-    seen = {}
-    for r in records:
-        if r.n_samples == 0:
-            continue
-        key = (r.positions.tobytes(), r.forces.tobytes())
-        if key in seen:
-            raise RegistrationError(
-                f"probes {seen[key]} and {r.probe_id} have identical measurements: "
-                "a copied record, not a repeat probe (real repeats never agree "
-                "to the bit); remove the copy"
-            )
-        seen[key] = r.probe_id
+    copy = find_copy(records)
+    if copy is not None:
+        raise RegistrationError(
+            f"probes {copy[0]} and {copy[1]} have identical measurements: "
+            "a copied record, not a repeat probe (real repeats never agree "
+            "to the bit); remove the copy"
+        )
 
 
 def register(

@@ -107,7 +107,10 @@ class SurfaceModel:
             raise RegistrationError(f"{path} could not be read as a triangle mesh: {err}") from err
         if scale != 1.0 and hasattr(mesh, "apply_scale"):
             mesh.apply_scale(scale)
-        return cls(mesh)
+        try:
+            return cls(mesh)
+        except RegistrationError as err:
+            raise RegistrationError(f"{path}: {err}") from None
 
     def closest(self, points):
         """Closest surface points and their normals.
