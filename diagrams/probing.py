@@ -265,6 +265,7 @@ def MakeProbingDiagram(
     name="probing",
     meshcat=None,
     publish_period=0.1,
+    faults=None,
 ):
     """The plant with the scenario's tissue, sensors, controller and sequencer.
 
@@ -281,6 +282,9 @@ def MakeProbingDiagram(
         name: The diagram's name.
         meshcat: A Meshcat to draw the world and the contact on, or None.
         publish_period: Meshcat's publish period in simulated time, s.
+        faults: Optional list of ``systems.faults.SensorFault``, injected
+            between the sensors and the sequencer and controller (a
+            ``SensorFaultInjector`` named "sensor_faults").
 
     Returns:
         ProbingDiagram.
@@ -304,6 +308,15 @@ def MakeProbingDiagram(
         "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
     )
     plan, logger = AddPlanAndLogger(builder, sequencer, targets, h, log_path)
+    if faults:
+        from systems.faults import SensorFaultInjector
+
+        injector = builder.AddNamedSystem("sensor_faults", SensorFaultInjector(faults, h))
+        builder.Connect(wrench, injector.GetInputPort("wrench"))
+        builder.Connect(position, injector.GetInputPort("position"))
+        for name in ("phase", "probes_done"):
+            builder.Connect(sequencer.GetOutputPort(name), injector.GetInputPort(name))
+        wrench, position = injector.GetOutputPort("wrench"), injector.GetOutputPort("position")
     for name in ("mode", "position", "force_direction", "force"):
         builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
     builder.Connect(wrench, controller.GetInputPort("wrench"))

@@ -47,6 +47,20 @@ from systems.procedure import (
 
 _UP = np.array([0.0, 0.0, 1.0])
 
+# The state machine's phases, in probing order; the ``phase`` output is the
+# index of the current one.
+PHASES = (
+    "start",
+    "move_above",
+    "descend",
+    "press",
+    "hold",
+    "retreat",
+    "reapproach",
+    "steps",
+    "retract",
+)
+
 
 class SequencerState(dict):
     """The sequencer's abstract state, cheap to copy.
@@ -137,6 +151,14 @@ class ProbeSequencer(LeafSystem):
         self.DeclareVectorOutputPort(
             "hold_force", BasicVector(3), self._out("hold_force"), prerequisites_of_calc=ticket
         )
+        self.DeclareVectorOutputPort(
+            "phase",
+            BasicVector(1),
+            lambda context, out: out.SetFromVector(
+                [PHASES.index(context.get_abstract_state(self._state).get_value()["phase"])]
+            ),
+            prerequisites_of_calc=ticket,
+        )
 
     def _initial_state(self):
         return SequencerState(
@@ -173,6 +195,10 @@ class ProbeSequencer(LeafSystem):
                 "times": [],
                 "record": None,
                 "done": 0,
+                # NaN readings during the current retract, s, and what the
+                # next probe's record says of them.
+                "retract_nan_s": 0.0,
+                "carry_note": "",
             }
         )
 
@@ -331,15 +357,36 @@ class ProbeSequencer(LeafSystem):
                     s["setpoint"] = step_point(s["touch"], s["normal"], s["step"], c)
         elif phase == "retract":
             # Back to free space above the organ, then the next target once
-            # the estimator has taken in this probe's record.
+            # the estimator has taken in this probe's record. The record is
+            # out: a fault now is told by the next probe's record (its note,
+            # or, when the retract cannot end, its status).
+            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(f))):
+                s["retract_nan_s"] += self._h
             if self._arrived(s, p, t, 2e-4) and self._ready(context, s):
                 self._begin_probe(s, context, t, p)
+            elif elapsed > c.time_limit_s and self._ready(context, s):
+                nan_s = s["retract_nan_s"]
+                self._begin_probe(s, context, t, p)
+                s["carry_note"] = ""
+                self._finish(
+                    s,
+                    t,
+                    "sensor_fault",
+                    f"the retract after probe {s['probe_id'] - 1} did not end within "
+                    f"{c.time_limit_s:g} s ({nan_s:.3f} s of NaN readings): this probe was "
+                    "not run",
+                )
 
     def _ready(self, context, s):
         return int(self._observed.Eval(context)[0]) >= s["done"]
 
     def _begin_probe(self, s, context, t, p):
         target = np.asarray(self._target.Eval(context), dtype=float)
+        if s["retract_nan_s"] > 0:
+            s["carry_note"] = (
+                f"the sensor read NaN for {s['retract_nan_s']:.3f} s in the retract before "
+                "this probe"
+            )
         s.update(
             phase="move_above",
             t_phase=t,
@@ -390,6 +437,10 @@ class ProbeSequencer(LeafSystem):
 
     def _finish(self, s, t, status, note):
         """End the probe: the record on the output, then a safe retreat."""
+        if s["carry_note"]:
+            note = f"{note}; {s['carry_note']}" if note else s["carry_note"]
+            s["carry_note"] = ""
+        s["retract_nan_s"] = 0.0
         touched = np.all(np.isfinite(s["touch"]))
         normal = s["normal"] if s["phase"] not in ("move_above", "descend") else np.full(3, np.nan)
         contact = s["touch"] - self._r * s["normal"] if touched else np.full(3, np.nan)
