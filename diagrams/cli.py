@@ -563,8 +563,9 @@ def cmd_run(args):
         return 2
     if args.probes is not None:
         _warn_below_design(args.scenario, args.probes)
-    try:
-        summary, outputs = run_session(
+    return _run_and_print(
+        args,
+        lambda: run_session(
             args.scenario,
             probes=args.probes,
             fidelity=args.fidelity,
@@ -576,10 +577,26 @@ def cmd_run(args):
             registration=args.registration,
             meshcat_host=args.meshcat_host,
             overwrite=args.overwrite,
-        )
+        ),
+    )
+
+
+def _run_and_print(args, session):
+    """Run ``session()`` (a new or a resumed one) and print its summary line;
+    the exit status (2, naming the problem, for a session's ValueError)."""
+    try:
+        summary, outputs = session()
     except ValueError as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
         return 2
+    if summary["resumed"] is not None:
+        args.scenario, args.fidelity, args.seed, args.out = (
+            summary["scenario"],
+            summary["fidelity"],
+            summary["seed"],
+            args.resume,
+        )
+        print(f"resumed after probe {summary['resumed']['after_probes']} of {summary['probes']}")
     _print_run(args, summary, outputs)
     return 0
 
@@ -611,25 +628,15 @@ def _cmd_resume(args, resume_session):
             file=sys.stderr,
         )
         return 2
-    try:
-        summary, outputs = resume_session(
+    return _run_and_print(
+        args,
+        lambda: resume_session(
             args.resume,
             probes=args.probes,
             meshcat_html=args.meshcat_html,
             meshcat_host=args.meshcat_host,
-        )
-    except ValueError as err:
-        print(f"palpate run: error: {err}", file=sys.stderr)
-        return 2
-    args.scenario, args.fidelity, args.seed, args.out = (
-        summary["scenario"],
-        summary["fidelity"],
-        summary["seed"],
-        args.resume,
+        ),
     )
-    print(f"resumed after probe {summary['resumed']['after_probes']} of {summary['probes']}")
-    _print_run(args, summary, outputs)
-    return 0
 
 
 def _print_run(args, summary, outputs):
