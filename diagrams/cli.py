@@ -179,6 +179,7 @@ def cmd_register(args):
     from systems.estimation.pose import pose_from_parameters
     from systems.estimation.probe_log import read_probe_log
     from systems.estimation.registration import register
+    from systems.estimation.stiffness import fit_probe_stiffness, stiffness_units_problem
     from systems.estimation.surface import SurfaceModel
 
     if args.initial_guess is not None:
@@ -189,6 +190,16 @@ def cmd_register(args):
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
     surface = SurfaceModel.load(args.mesh, scale=scale)
     records = read_probe_log(args.probes)
+    problem = stiffness_units_problem(
+        [
+            fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal).slope_N_per_m
+            for r in records
+            if r.n_samples
+        ]
+    )
+    if problem:
+        print(f"palpate register: error: {args.probes}: {problem}", file=sys.stderr)
+        return 2
     problem = _mesh_units_problem(surface, records, args.mesh_units)
     if problem:
         print(f"palpate register: error: {args.mesh}: {problem}", file=sys.stderr)

@@ -281,12 +281,52 @@ for command in ("register", "replay"):
         lambda rs: _text(rs).replace(",ok,", ",fine,", 1),
         command,
     )
+for command in ("register", "replay"):
+    argv = {
+        "register": [*BASE["register"][:4], "{kit}/LOG", "--out", "{tmp}/r.json"],
+        "replay": ["replay", "{kit}/LOG", "--out", "{tmp}/out"],
+    }[command]
+    for log, says in (("soft_in_mN.csv", "forces in mN"), ("small_in_mm.csv", "positions in mm")):
+        case(
+            f"item_3_{command}_{log[:-4]}_by_its_stiffness",
+            [a.replace("LOG", log) for a in argv],
+            says,
+        )
 _log_case("item_8_register_on_3_probes", "3 usable probes", lambda rs: rs[:3])
 _log_case(
     "register_on_no_usable_probe",
     "usable",
     lambda rs: [type(r)(**{**r.__dict__, "status": "no_contact"}) for r in rs],
 )
+
+
+def _synthetic_log(path, stiffness, position_scale=1.0, force_scale=1.0):
+    """A log of nine probes on a flat tissue of ``stiffness`` (N/m) about the
+    origin, written with its positions and forces multiplied by the scales
+    (a log in mm or mN whose numbers pass the size checks)."""
+    from systems.estimation.probe_log import ProbeRecord
+
+    n = np.array([0.0, 0.0, 1.0])
+    depths = 0.3e-3 * np.arange(1, 11)
+    records = []
+    for i, (x, y) in enumerate(np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1])).reshape(2, -1).T):
+        contact = np.array([x, y, 0.0]) * 1e-3
+        positions = contact - depths[:, None] * n
+        forces = (stiffness * depths + 0.01 * np.sin(7 * depths / 1e-3 + i))[:, None] * n
+        records.append(
+            ProbeRecord(
+                i,
+                "ok",
+                contact * position_scale,
+                contact * position_scale,
+                n,
+                positions * position_scale,
+                forces * force_scale,
+                times=0.1 * np.arange(10) + i,
+                probe_radius=0.009 * position_scale,
+            )
+        )
+    write_probe_log(path, records)
 
 
 def _text(records):
@@ -550,6 +590,8 @@ def kit(tmp_path_factory):
         (kit / name).write_bytes(bytes(rng.integers(0, 256, 4000, dtype=np.uint8)))
     for name in ("notes.txt", "notes.yaml"):
         (kit / name).write_text("These are my notes, not data.\n")
+    _synthetic_log(kit / "soft_in_mN.csv", 150.0, force_scale=1e3)
+    _synthetic_log(kit / "small_in_mm.csv", 500.0, position_scale=1e3)
     (kit / "scenario.yaml").write_text(SCENARIO)
     for name, (line, _) in SCENARIO_EDITS.items():
         (kit / f"scenario_{name}.yaml").write_text(_merge(SCENARIO, line, "test_slab"))

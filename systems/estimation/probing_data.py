@@ -57,7 +57,11 @@ import numpy as np
 
 from systems.estimation.constants import MM
 from systems.estimation.probe_log import USABLE_STATUSES, ProbeRecord
-from systems.estimation.stiffness import fit_probe_stiffness, normal_forces
+from systems.estimation.stiffness import (
+    fit_probe_stiffness,
+    normal_forces,
+    stiffness_units_problem,
+)
 
 REQUIRED_FIELDS = (
     "ContactBallCenter",
@@ -315,6 +319,9 @@ def dataset_from_log(path, min_slope_t=3.0):
         fits[r.probe_id] = fit
         k = fit.slope_N_per_m if outcome != "dropped" else float("nan")
         accounts.append(ProbeAccount(r.probe_id, outcome, r.status, reasons, r.n_samples, k))
+    problem = stiffness_units_problem([a.stiffness_N_per_m for a in accounts])
+    if problem:
+        raise ProbingDataError(f"{path}: {problem}")
     radii = [r.probe_radius for r in records if np.isfinite(r.probe_radius)]
     return ProbingDataset(
         name=os.path.splitext(os.path.basename(os.fspath(path)))[0],

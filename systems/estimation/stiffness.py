@@ -158,3 +158,34 @@ def fit_probe_stiffness(positions, forces, contact_point, normal, min_samples=3)
         normal_forces(forces, normal),
         min_samples=min_samples,
     )
+
+
+# The stiffness a palpation probe reads on soft tissue: from fat (about
+# 10 N/m under a 9 mm ball) to a stiff tumour or silicone (about 1e4 N/m).
+# A log whose median is 100 times outside is in other units.
+PLAUSIBLE_STIFFNESS_N_PER_M = (1.0, 1e5)
+
+
+def stiffness_units_problem(slopes):
+    """What the median of probes' stiffnesses (N/m) says of a log's units, or None.
+
+    Returns:
+        A sentence naming the likely mistake (depths in mm, or forces in mN)
+        when the median is outside ``PLAUSIBLE_STIFFNESS_N_PER_M``.
+    """
+    slopes = np.asarray([k for k in slopes if np.isfinite(k) and k > 0], dtype=float)
+    if len(slopes) == 0:
+        return None
+    median = float(np.median(slopes))
+    lo, hi = PLAUSIBLE_STIFFNESS_N_PER_M
+    if median < lo:
+        return (
+            f"the probes' median stiffness is {median:.3g} N/m, below the {lo:g} N/m of the "
+            "softest tissue: are the positions in mm? A probe log is in m and N"
+        )
+    if median > hi:
+        return (
+            f"the probes' median stiffness is {median:.3g} N/m, above the {hi:g} N/m of the "
+            "stiffest palpated tissue: are the forces in mN? A probe log is in m and N"
+        )
+    return None
