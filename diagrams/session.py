@@ -575,22 +575,26 @@ def _resumable(out, arguments):
 def write_curve(path, curve, gp_samples):
     """The map's quality after each probe, as CSV (empty cells before the first sample)."""
     keys = ("rmse", "iou", "f1", "precision", "recall")
-    with open(path, "w") as f:
-        f.write("probe,gp_samples," + ",".join(keys) + "\n")
-        for k, (m, count) in enumerate(zip(curve, gp_samples, strict=True), start=1):
-            values = ["" if m is None else f"{getattr(m, key):.6g}" for key in keys]
-            f.write(f"{k},{count}," + ",".join(values) + "\n")
+    lines = ["probe,gp_samples," + ",".join(keys)]
+    for k, (m, count) in enumerate(zip(curve, gp_samples, strict=True), start=1):
+        values = ["" if m is None else f"{getattr(m, key):.6g}" for key in keys]
+        lines.append(f"{k},{count}," + ",".join(values))
+    write_text(path, "\n".join(lines) + "\n")
 
 
 def write_json(path, data):
     """Write ``data`` as indented JSON, making the folder, atomically; NaN is
     written null (a metric that is not defined, e.g. IoU without a stiff
     region)."""
+    write_text(path, json.dumps(_nan_to_none(data), indent=2, allow_nan=False) + "\n")
+
+
+def write_text(path, text):
+    """Write ``text`` to ``path``, making the folder, atomically: written
+    beside it, then renamed over it, so a kill mid-write leaves the last
+    complete file, never half of one."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    # Written beside it, then renamed over it: a kill mid-write leaves the
-    # last complete file, never half of one.
-    text = json.dumps(_nan_to_none(data), indent=2, allow_nan=False) + "\n"
     tmp = f"{path}.tmp{os.getpid()}"
     try:
         with open(tmp, "w") as f:
