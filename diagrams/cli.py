@@ -565,13 +565,6 @@ def cmd_run(args):
 
     if args.resume is not None:
         return _cmd_resume(args, resume_session)
-    if args.scenario is None:
-        print(
-            "palpate run: error: name the scenario to run (palpate scenarios lists them), "
-            "or --resume DIR to continue a session",
-            file=sys.stderr,
-        )
-        return 2
     if args.probes is not None:
         _warn_below_design(args.scenario, args.probes)
     return _run_and_print(
@@ -992,6 +985,11 @@ def _check_outputs(args):
         if os.path.exists(out) and not os.path.isdir(out):
             return f"--out {out} is a file, not a folder: give a folder for the sweep"
         return _folder_problem("--out", out, out)
+    if args.command == "run" and args.scenario is None and args.resume is None:
+        return (
+            "name the scenario to run (palpate scenarios lists them), or --resume DIR to "
+            "continue a session"
+        )
     if getattr(args, "resume", None) is not None:
         if not os.path.isdir(args.resume):
             return f"--resume {args.resume} is not a folder: give the folder of the session"
