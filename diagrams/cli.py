@@ -816,7 +816,12 @@ def make_parser():
         default=119,
         help="probe budget (default 119)",
     )
-    demo.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
+    demo.add_argument(
+        "--strategy",
+        default="lse",
+        choices=sorted(STRATEGY_NAMES),
+        help="default lse (level-set estimation; ei is the paper's)",
+    )
     _add_seed_and_overwrite(demo)
     demo.add_argument(
         "--noise",
@@ -843,7 +848,12 @@ def make_parser():
         help="BO-guided probing replayed on recorded data (a .mat file or a probe log)",
     )
     rep.add_argument("data", help="ProbingData .mat file or probe-log CSV")
-    rep.add_argument("--strategy", default="ei", choices=sorted(STRATEGY_NAMES))
+    rep.add_argument(
+        "--strategy",
+        default="lse",
+        choices=sorted(STRATEGY_NAMES),
+        help="default lse (level-set estimation; ei is the paper's)",
+    )
     rep.add_argument(
         "--initial",
         type=_int_at_least(3, "the initial design needs the ROI's vertices, at least 3"),
@@ -904,7 +914,8 @@ def make_parser():
     run.add_argument(
         "--strategy",
         choices=STRATEGY_NAMES,
-        help="default: the scenario's estimator.strategy (the package's: ei)",
+        help="default: the scenario's estimator.strategy (the package's: lse, level-set "
+        "estimation; ei is the paper's)",
     )
     _add_seed_and_overwrite(run)
     run.add_argument(

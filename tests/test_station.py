@@ -70,11 +70,12 @@ def test_quasistatic_silicone_artery_with_the_paper_budget_registers_and_finds_t
     assert main(["run", "silicone_artery", "--fidelity", "quasistatic", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["probes"] == 119 and summary["registration_error"] is None
-    # Measured 0.24 mm and IoU 0.88 (seeds 0-4: 0.20-0.37 mm, 0.81-0.88); the
-    # paper's depth model d = F / c gave 2.1 mm on such a log.
+    # The default strategy, lse: 0.04 mm and IoU 0.99 in the strategy sweep
+    # (seed 0; with the paper's EI, 0.24 mm and 0.88 when the bound was set);
+    # the paper's depth model d = F / c gave 2.1 mm on such a log.
     assert summary["registration_rms_mm"] <= 0.5
     assert summary["map"]["iou"] >= 0.75
-    # Aimed by the registered CAD normal, the ball touches where EI chose.
+    # Aimed by the registered CAD normal, the ball touches where the strategy chose.
     assert summary["aiming_miss_mm"]["median"] < 1.0
     assert (out / "registration.png").stat().st_size > 20_000
 

@@ -50,14 +50,18 @@ from systems.estimation.stiffness import fit_probe_stiffness
 
 @dataclass
 class EstimatorConfig:
-    """The estimator's settings (the paper's by default); a field of a ``Scenario``."""
+    """The estimator's settings (the paper's by default, but for the strategy);
+    a field of a ``Scenario``."""
 
     # The probing strategy after the initial design (systems.estimation.
-    # acquisition.STRATEGIES): ei (the paper's), ei_plugin (EI on the best
-    # posterior mean), lse (level-set estimation of the stiff region), joint
-    # (lse, with every fourth probe where it helps the registration most), ucb,
+    # acquisition.STRATEGIES): lse (level-set estimation of the stiff region,
+    # the default: the fewest probes to the stiff region on every simulated
+    # scenario and recorded set but one in the strategy statistics,
+    # analysis/paper/strategies/table.md), ei (the paper's expected
+    # improvement), ei_plugin (EI on the best posterior mean), joint (lse,
+    # with every fourth probe where it helps the registration most), ucb,
     # maxvar, uniform or grid.
-    strategy: str = "ei"
+    strategy: str = "lse"
     # Candidate grid points along each side of the ROI's bounding box.
     grid_n: int = 60
     # The GP's squared-exponential kernel: length-scale (m; the paper: 3 mm,
