@@ -179,7 +179,6 @@ def cmd_register(args):
     from systems.estimation.pose import pose_from_parameters
     from systems.estimation.probe_log import read_probe_log
     from systems.estimation.registration import register
-    from systems.estimation.stiffness import fit_probe_stiffness, stiffness_units_problem
     from systems.estimation.surface import SurfaceModel
 
     if args.initial_guess is not None:
@@ -190,16 +189,6 @@ def cmd_register(args):
     scale = {"m": 1.0, "mm": MM}[args.mesh_units]
     surface = SurfaceModel.load(args.mesh, scale=scale)
     records = read_probe_log(args.probes)
-    problem = stiffness_units_problem(
-        [
-            fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal).slope_N_per_m
-            for r in records
-            if r.n_samples
-        ]
-    )
-    if problem:
-        print(f"palpate register: error: {args.probes}: {problem}", file=sys.stderr)
-        return 2
     problem = _mesh_units_problem(surface, records, args.mesh_units)
     if problem:
         print(f"palpate register: error: {args.mesh}: {problem}", file=sys.stderr)
@@ -352,14 +341,7 @@ def cmd_convert(args):
 
     dataset = load_probing_data(args.input)
     print(dataset.report(every_probe=not args.quiet))
-    # Written beside it and renamed over it: the output is whole or not there.
-    tmp = f"{args.output}.tmp{os.getpid()}"
-    try:
-        write_probe_log(tmp, dataset.records)
-        os.replace(tmp, args.output)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    write_probe_log(args.output, dataset.records)  # whole, or not there
     print(f"wrote {len(dataset.records)} probes ({len(dataset.usable)} usable) to {args.output}")
     return 0
 
@@ -607,22 +589,25 @@ def _run_and_print(args, session):
 
 # palpate run's settings that a resumed session takes from its session.json.
 _SESSION_FLAGS = (
-    ("scenario", None),
-    ("--strategy", None),
-    ("--seed", 0),
-    ("--fidelity", "dynamic"),
-    ("--out", "results/run"),
-    ("--deformation", None),
-    ("--registration", None),
-    ("--overwrite", False),
+    "scenario",
+    "--strategy",
+    "--seed",
+    "--fidelity",
+    "--out",
+    "--deformation",
+    "--registration",
+    "--overwrite",
 )
 
 
 def _cmd_resume(args, resume_session):
+    def dest(flag):
+        return flag.lstrip("-").replace("-", "_")
+
     given = [
         flag
-        for flag, default in _SESSION_FLAGS
-        if getattr(args, flag.lstrip("-").replace("-", "_")) != default
+        for flag in _SESSION_FLAGS
+        if getattr(args, dest(flag)) != args.run_parser.get_default(dest(flag))
     ]
     if given:
         print(
@@ -949,7 +934,8 @@ def make_parser():
         help="the interface Meshcat listens on while it records (default 127.0.0.1, "
         "this machine only; '*' for every interface)",
     )
-    run.set_defaults(func=cmd_run)
+    # The parser goes with the arguments: --resume refuses what differs from its defaults.
+    run.set_defaults(func=cmd_run, run_parser=run)
 
     swp = sub.add_parser(
         "sweep",

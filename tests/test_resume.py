@@ -35,19 +35,29 @@ KILL_AFTER = 10  # probes logged before the kill (within the design)
 UNCOMPARED = ("timings_s", "peak_memory_mb", "resumed")
 
 
-def _args(out):
-    return ["run", SCENARIO, "--fidelity", "quasistatic", "--probes", str(BUDGET)]
+ARGS = ["run", SCENARIO, "--fidelity", "quasistatic", "--probes", str(BUDGET)]
 
 
 def _comparable(summary):
     return {k: v for k, v in summary.items() if k not in UNCOMPARED}
 
 
+def _resume_as_uninterrupted(out, uninterrupted):
+    """Resume the session in ``out``: its summary must be the uninterrupted
+    one's, timings aside, and its log the same bytes. Returns its summary."""
+    reference, summary = uninterrupted
+    assert main(["run", "--resume", str(out)]) == 0
+    resumed = json.loads((out / "summary.json").read_text())
+    assert _comparable(resumed) == _comparable(summary)
+    assert (out / "probes.csv").read_bytes() == (reference / "probes.csv").read_bytes()
+    return resumed
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     """The session run through, and its summary as written."""
     out = tmp_path_factory.mktemp("uninterrupted") / "run"
-    assert main([*_args(out), "--out", str(out)]) == 0
+    assert main([*ARGS, "--out", str(out)]) == 0
     return out, json.loads((out / "summary.json").read_text())
 
 
@@ -61,9 +71,8 @@ def _logged(path):
 def test_a_session_killed_with_sigkill_resumes_to_the_uninterrupted_result(
     uninterrupted, tmp_path
 ):
-    reference, summary = uninterrupted
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "diagrams.cli", *_args(out), "--out", str(out)]
+    command = [sys.executable, "-m", "diagrams.cli", *ARGS, "--out", str(out)]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     process = subprocess.Popen(
         command, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
@@ -82,32 +91,25 @@ def test_a_session_killed_with_sigkill_resumes_to_the_uninterrupted_result(
     assert KILL_AFTER <= killed_at < BUDGET
     assert not (out / "summary.json").exists()
 
-    assert main(["run", "--resume", str(out)]) == 0
-    resumed = json.loads((out / "summary.json").read_text())
+    resumed = _resume_as_uninterrupted(out, uninterrupted)
     assert resumed["resumed"]["after_probes"] == killed_at
     assert resumed["resumed"]["noise_state_restored"]
-    assert _comparable(resumed) == _comparable(summary)
-    assert (out / "probes.csv").read_bytes() == (reference / "probes.csv").read_bytes()
 
 
 def test_a_kill_between_the_checkpoint_and_the_log_loses_nothing(uninterrupted, tmp_path):
     # The checkpoint is written just before its probe is logged: a kill in
     # between leaves one checkpoint more than the log has probes (and may
     # leave that line half written).
-    reference, summary = uninterrupted
+    reference, _ = uninterrupted
     out = tmp_path / "run"
     shutil.copytree(reference, out)
     os.remove(out / "summary.json")
     records = read_probe_log(reference / "probes.csv")
-    os.remove(out / "probes.csv")
     write_probe_log(out / "probes.csv", records[:12])
     lines = (reference / CHECKPOINTS_FILE).read_text().splitlines()
     (out / CHECKPOINTS_FILE).write_text("\n".join(lines[:13]) + "\n" + lines[13][:20])
-    assert main(["run", "--resume", str(out)]) == 0
-    resumed = json.loads((out / "summary.json").read_text())
+    resumed = _resume_as_uninterrupted(out, uninterrupted)
     assert resumed["resumed"]["after_probes"] == 12
-    assert _comparable(resumed) == _comparable(summary)
-    assert (out / "probes.csv").read_bytes() == (reference / "probes.csv").read_bytes()
 
 
 def test_a_finished_session_resumed_with_a_larger_budget_goes_on(uninterrupted, tmp_path):

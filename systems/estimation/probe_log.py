@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from systems.estimation.stiffness import fit_probe_stiffness, stiffness_units_problem
 from systems.estimation.textfile import read_text_file
 
 STATUSES = ("ok", "no_contact", "force_limit", "sensor_fault", "timeout", "rejected")
@@ -185,8 +186,8 @@ class ProbeLogWriter:
         self.close()
 
 
-def find_copy(records):
-    """(id, id) of the first two records with identical samples, or None.
+def copy_problem(records):
+    """What two records with identical samples say, or None.
 
     Real repeats of a probe never agree to the bit (the sensors are noisy):
     such a pair is a record copied, e.g. a log appended to itself under new
@@ -198,18 +199,29 @@ def find_copy(records):
             continue
         key = (r.positions.tobytes(), r.forces.tobytes())
         if key in seen:
-            return seen[key], r.probe_id
+            return (
+                f"probes {seen[key]} and {r.probe_id} have identical measurements: a "
+                "copied record, not a repeat probe (real repeats never agree to the "
+                "bit), which would count twice; remove the copy"
+            )
         seen[key] = r.probe_id
     return None
 
 
 def write_probe_log(path, records):
-    """Write records to a new log at ``path`` (replacing it)."""
-    if os.path.exists(path):
-        os.remove(path)
-    with ProbeLogWriter(path) as writer:
-        for record in records:
-            writer.write(record)
+    """Write records to a new log at ``path``, replacing it whole: written
+    beside it, then renamed over it, so a kill leaves the old file or the
+    new one, never half of one."""
+    path = os.fspath(path)
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with ProbeLogWriter(tmp, append=False) as writer:
+            for record in records:
+                writer.write(record)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def read_probe_log(path):
@@ -306,7 +318,8 @@ MAX_PLAUSIBLE_FORCE_N = 500.0
 
 
 def _check_units(path, records):
-    """Raise ProbeLogError naming the likely unit mistake of a log in mm or mN."""
+    """Raise ProbeLogError naming the likely unit mistake of a log in mm or mN:
+    positions, forces or the probes' median stiffness out of physical range."""
 
     def largest(values):
         v = [np.nanmax(np.abs(x)) for x in values if np.size(x) and np.isfinite(x).any()]
@@ -325,6 +338,16 @@ def _check_units(path, records):
             f"{path}: forces reach {f:.4g} N, more than {MAX_PLAUSIBLE_FORCE_N:g} N: is "
             "the log in mN? A probe log is in N (divide by 1000)"
         )
+    # Small numbers pass those bounds in any unit: their ratio, the stiffness, does not.
+    problem = stiffness_units_problem(
+        [
+            fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal).slope_N_per_m
+            for r in records
+            if r.status in USABLE_STATUSES and r.n_samples
+        ]
+    )
+    if problem:
+        raise ProbeLogError(f"{path}: {problem}")
 
 
 def _parse_row(row, index):

@@ -57,11 +57,7 @@ import numpy as np
 
 from systems.estimation.constants import MM
 from systems.estimation.probe_log import USABLE_STATUSES, ProbeRecord
-from systems.estimation.stiffness import (
-    fit_probe_stiffness,
-    normal_forces,
-    stiffness_units_problem,
-)
+from systems.estimation.stiffness import fit_probe_stiffness, normal_forces
 
 REQUIRED_FIELDS = (
     "ContactBallCenter",
@@ -286,16 +282,12 @@ def dataset_from_log(path, min_slope_t=3.0):
     Returns:
         ProbingDataset; its ``accounts`` have one entry per record.
     """
-    from systems.estimation.probe_log import find_copy, read_probe_log
+    from systems.estimation.probe_log import copy_problem, read_probe_log
 
     logged = read_probe_log(path)
-    copy = find_copy(logged)
-    if copy is not None:
-        raise ProbingDataError(
-            f"{path}: probes {copy[0]} and {copy[1]} have identical measurements: a "
-            "copied record, not a repeat probe (real repeats never agree to the bit), "
-            "which would count twice; remove the copies"
-        )
+    problem = copy_problem(logged)
+    if problem:
+        raise ProbingDataError(f"{path}: {problem}")
     records, accounts, fits = [], [], {}
     for r in logged:
         fit = fit_probe_stiffness(r.positions, r.forces, r.contact_point, r.normal)
@@ -319,9 +311,6 @@ def dataset_from_log(path, min_slope_t=3.0):
         fits[r.probe_id] = fit
         k = fit.slope_N_per_m if outcome != "dropped" else float("nan")
         accounts.append(ProbeAccount(r.probe_id, outcome, r.status, reasons, r.n_samples, k))
-    problem = stiffness_units_problem([a.stiffness_N_per_m for a in accounts])
-    if problem:
-        raise ProbingDataError(f"{path}: {problem}")
     radii = [r.probe_radius for r in records if np.isfinite(r.probe_radius)]
     return ProbingDataset(
         name=os.path.splitext(os.path.basename(os.fspath(path)))[0],

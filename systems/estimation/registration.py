@@ -29,7 +29,7 @@ from systems.estimation.pose import (
     rotation_z,
     transform_points,
 )
-from systems.estimation.probe_log import USABLE_STATUSES, find_copy
+from systems.estimation.probe_log import USABLE_STATUSES, copy_problem
 from systems.estimation.stiffness import fit_stiffness, normal_forces, probe_depths
 from systems.estimation.surface import SurfaceModel
 
@@ -548,13 +548,9 @@ def _first_nonfinite(r):
 
 
 def _check_copies(records):
-    copy = find_copy(records)
-    if copy is not None:
-        raise RegistrationError(
-            f"probes {copy[0]} and {copy[1]} have identical measurements: "
-            "a copied record, not a repeat probe (real repeats never agree "
-            "to the bit); remove the copy"
-        )
+    problem = copy_problem(records)
+    if problem:
+        raise RegistrationError(problem)
 
 
 def register(
