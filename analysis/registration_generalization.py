@@ -29,6 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from systems.estimation.point_to_plane import TrustLimits
+
 SCENARIOS_FILE = os.path.join(os.path.dirname(__file__), "scenarios", "generalization.yaml")
 NOISES = {"none": (0.0, 0.0), "paper": (0.3e-3, 0.1)}
 DEVIATIONS_MM = (0.0, 0.3, 1.0)
@@ -155,6 +157,7 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
                 floor_mm=u.floor_rms_m * 1e3,
                 cad_floor_mm=u.cad_floor_rms_m * 1e3,
                 total_floor_mm=u.total_floor_rms_m * 1e3,
+                bound_mm=u.rms_bound_m * 1e3,
                 residual_mm=u.residual_rms_m * 1e3,
                 condition=u.condition_number,
                 trusted=u.trusted,
@@ -194,10 +197,15 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
         if deviation:
             d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
             stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
-        for method in ("robust", "cmu") if deviation == 0 else ("robust",):
-            row = _row(name, noise, seed, records, X_true, method, deviation)
+        # The deviating model registered twice: its error stated, and not (what
+        # the trust flag can see in the touches alone).
+        kinds = [("robust", "robust", stated), ("cmu", "cmu", None)]
+        if deviation:
+            kinds = [("robust", "robust", stated), ("robust_unstated", "robust", None)]
+        for kind, method, cad_error in kinds:
+            row = _row(name, noise, seed, records, X_true, kind, deviation)
             try:
-                rows.append(row(register(surface, records, method=method, cad_error=stated)))
+                rows.append(row(register(surface, records, method=method, cad_error=cad_error)))
             except RegistrationError as err:
                 rows.append(row(None, str(err)))
             rows[-1]["model_floor_mm"] = floor
@@ -219,11 +227,13 @@ def summarize(rows):
             (r["organ"], r["noise"], r["registration"], r["cad_deviation_mm"]) for r in rows
         )
     )
+    limit = TrustLimits().max_rms_m * 1e3
     lines = [
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
-        "| max | median RMS/floor | 90th pct RMS/floor | untrusted | failed "
+        "| max | median RMS/floor | 90th pct RMS/floor | median RMS/noise floor | untrusted "
+        f"| trusted above {limit:g} mm | failed "
         "| CAD-error floor, median (mm) | predicted CAD floor, median (mm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -234,16 +244,19 @@ def summarize(rows):
         ok = [r for r in rs if r["rms_mm"] is not None]
         if not ok:
             lines.append(
-                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - "
+                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | - | - "
                 f"| {len(rs)} | - | - |"
             )
             continue
         rms = np.array([r["rms_mm"] for r in ok])
         ratio = rms / np.array([r.get("total_floor_mm") or r["floor_mm"] for r in ok])
+        noise_ratio = rms / np.array([r["floor_mm"] for r in ok])
+        vouched = sum(bool(r["trusted"]) and r["rms_mm"] > limit for r in ok)
         lines.append(
             f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {len(rs)} | {np.median(rms):.2f} "
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
-            f"| {np.percentile(ratio, 90):.2f} | {sum(not r['trusted'] for r in ok)} "
+            f"| {np.percentile(ratio, 90):.2f} | {np.median(noise_ratio):.2f} "
+            f"| {sum(not r['trusted'] for r in ok)} | {vouched} "
             f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'cad_floor_mm')} |"
         )
     return "\n".join(lines)
@@ -258,7 +271,7 @@ def _read_rows(path):
     """The runs of an earlier benchmark's CSV, numbers as numbers."""
     counts = {"seed", "probes", "usable", "rejected"}
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
-    numeric |= {"model_floor_mm", "cad_floor_mm", "total_floor_mm"}
+    numeric |= {"model_floor_mm", "cad_floor_mm", "total_floor_mm", "bound_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
@@ -393,7 +406,12 @@ FLOOR_NOTE = (
     "floor: the true surface under the ROI (no noise, no probe) registered to the deviating "
     "CAD model from the true pose (model_error_floor): what the model's error alone costs a "
     "rigid registration there. Predicted CAD floor: what the stated error predicts, before "
-    "any registration knows the deviation."
+    "any registration knows the deviation. robust_unstated: the deviating model registered "
+    "without the statement, as a user who takes the model as exact would. RMS/noise floor: "
+    "against the touches' noise alone (the Cramer-Rao floor of one minimum). Untrusted: the "
+    "registration's own flag (TrustLimits: among its reasons, a 90 % bound on the RMS above "
+    "1 mm); trusted above 1 mm: runs the flag vouched for whose RMS against the true pose is "
+    "above that limit."
 )
 
 

@@ -143,7 +143,8 @@ def _uncertainty_line(u):
         )
     line = (
         f"{floor} (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "
-        f"{std[2]:.2f} mm, rotation {rot[0]:.2f} {rot[1]:.2f} {rot[2]:.2f} deg)"
+        f"{std[2]:.2f} mm, rotation {rot[0]:.2f} {rot[1]:.2f} {rot[2]:.2f} deg), "
+        f"RMS below {u.rms_bound_m / MM:.3f} mm with {u.confidence:.0%} probability"
     )
     if u.trusted:
         return line + ", trusted"

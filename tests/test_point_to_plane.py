@@ -96,7 +96,7 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     # The covariance's translation is that of the touches' centroid.
     centroid = np.mean([r.contact_point for r in clean], axis=0)
     rng = np.random.default_rng(7)
-    errors, floors, plug_in, params = [], [], [], []
+    errors, floors, bounds, plug_in, params = [], [], [], [], []
     for _ in range(200):
         noisy = [
             dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
@@ -105,11 +105,15 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
         result = register(phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma)
         errors.append(registration_rms(result.transform, PAPER_X_CR, pts))
         floors.append(result.uncertainty.floor_rms_m)
+        bounds.append(result.uncertainty.rms_bound_m)
         params.append(transform_points(result.transform, centroid[None])[0])
         plug_in.append(register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty)
     observed = np.sqrt(np.mean(np.square(errors)))
     predicted = np.mean(floors)
     assert predicted == pytest.approx(observed, rel=0.3)
+    # The trust flag's 90 % bound against the draws' 90th percentile.
+    assert np.mean(bounds) == pytest.approx(np.percentile(errors, 90), rel=0.3)
+    assert np.mean(np.array(errors) > np.array(bounds)) < 0.2
     # The plug-in estimate (sigma from the residuals) predicts it as well.
     assert np.mean([u.floor_rms_m for u in plug_in]) == pytest.approx(observed, rel=0.3)
     # White touch noise: the neighbours' residuals do not correlate.
@@ -119,6 +123,37 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     std = np.std(params, axis=0)
     cov = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty
     np.testing.assert_allclose(std, cov.std_translation_m, rtol=0.3)
+
+
+def test_the_rms_bound_is_the_quantile_of_the_pose_errors_distribution():
+    """rms_quantile against closed forms: a translation error alone (RMS^2 =
+    |v|^2, s^2 chi^2(3)), and a mixture of two minima."""
+    from scipy.stats import chi2
+
+    from systems.estimation.point_to_plane import _rms_displacement, rms_quantile
+
+    s = 0.3e-3
+    covariance = np.diag([0, 0, 0, s**2, s**2, s**2])
+    d = np.random.default_rng(0).normal(0, 0.01, (50, 3))
+    for q in (0.5, 0.9, 0.99):
+        expected = s * np.sqrt(chi2.ppf(q, 3))
+        assert rms_quantile(covariance, d, q) == pytest.approx(expected, rel=0.02)
+    # With rotations: the mean of the squared RMS is the floor's square.
+    covariance = np.diag([1e-4, 2e-4, 4e-4, s**2, 2 * s**2, s**2])
+    floor = _rms_displacement(covariance, d)
+    assert rms_quantile(covariance, d, 0.5) < floor < rms_quantile(covariance, d, 0.9)
+    # Two minima, equally likely, 2 mm apart: the 90 % bound is the far one's.
+    tiny = np.diag([0, 0, 0, 1e-12, 1e-12, 1e-12])
+    far = rms_quantile(tiny, d, 0.9, weights=[1.0, 1.0], distances=[0.0, 2e-3])
+    assert far == pytest.approx(2e-3, rel=0.01)
+    assert rms_quantile(tiny, d, 0.4, weights=[1.0, 1.0], distances=[0.0, 2e-3]) < 1e-5
+
+
+def test_trust_limits_are_checked():
+    with pytest.raises(ValueError, match="confidence"):
+        TrustLimits(confidence=1.0).validate()
+    with pytest.raises(ValueError, match="max_rms_m"):
+        TrustLimits(max_rms_m=0.0).validate()
 
 
 def random_waves(points, rms, wavelength_range, rng, n_waves=64):
@@ -173,7 +208,7 @@ def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
     result = register(phantom, records, noise_m=1e-3)
     u = result.uncertainty
     assert not u.trusted
-    assert any(r.startswith("predicted floor") for r in u.reasons)
+    assert any(r.startswith("the registration RMS may exceed 1 mm") for r in u.reasons)
     assert "UNTRUSTED" in registration_note(result)
     # A touch noise claimed far below the residuals: the model and the touches disagree.
     u = register(phantom, records, noise_m=0.1e-3, limits=TrustLimits(10.0)).uncertainty

@@ -49,7 +49,7 @@ from systems.estimation.constants import (
 )
 from systems.estimation.errors import RegistrationError, check_wavelength_range
 from systems.estimation.metrics import registration_rms
-from systems.estimation.pose import rotation_angle, rotation_exp, transform_points
+from systems.estimation.pose import _skew, rotation_angle, rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
     _first_nonfinite,
@@ -337,6 +337,15 @@ class PoseUncertainty:
         ambiguity_rms_m: How far the multi-start's other minima that fit
             about as well lie from the chosen one (``ambiguity``), m: what
             the covariance at one minimum cannot show.
+        rms_bound_m: The registration RMS over the probed points that the
+            uncertainty predicts is not exceeded with probability
+            ``confidence`` (``rms_quantile``: the covariance's Gaussian and
+            the other minima's mixture; the touches' noise taken at no less
+            than ``TrustLimits.min_sigma_m``), m. The trust flag compares this,
+            not the mean, with its limit: an RMS is a sum of a few squared
+            pose errors, so a mean of 0.6 mm still leaves one run in four
+            or five above 1 mm.
+        confidence: The probability ``rms_bound_m`` is stated at.
     """
 
     covariance: np.ndarray
@@ -351,6 +360,8 @@ class PoseUncertainty:
     touch_bias_std_m: float = float("nan")
     cad_floor_rms_m: float = 0.0
     ambiguity_rms_m: float = 0.0
+    rms_bound_m: float = float("nan")
+    confidence: float = float("nan")
 
     @property
     def total_floor_rms_m(self):
@@ -382,6 +393,8 @@ class PoseUncertainty:
             "cad_floor_rms_mm": self.cad_floor_rms_m * 1e3,
             "ambiguity_rms_mm": self.ambiguity_rms_m * 1e3,
             "total_floor_rms_mm": self.total_floor_rms_m * 1e3,
+            "rms_bound_mm": self.rms_bound_m * 1e3,
+            "rms_bound_confidence": self.confidence,
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -391,10 +404,23 @@ class PoseUncertainty:
 class TrustLimits:
     """When a registration's uncertainty says it cannot be vouched for."""
 
-    # The predicted floor over the probed points, m.
-    max_floor_rms_m: float = 1e-3
-    # The normal matrix's condition number.
-    max_condition_number: float = 1e4
+    # The registration RMS over the probed points that must not be exceeded,
+    # m, with probability ``confidence`` (``PoseUncertainty.rms_bound_m``).
+    max_rms_m: float = 1e-3
+    confidence: float = 0.9
+    # The touch noise the bound assumes at least, m: a noise-free
+    # simulation's residuals (a few micrometres, the tissue's mesh) would
+    # vouch for any geometry, eight probes in a 3 mm patch among them.
+    min_sigma_m: float = 0.05e-3
+    # The normal matrix's condition number (rotations scaled by the touches'
+    # RMS radius): a guard for a direction the surface leaves nearly free,
+    # where an error the noise model does not hold (a bias, the CAD model)
+    # moves the pose most. The noise's own spread along such a direction is
+    # in the bound above. 10^5: over the registration benchmark's seeds
+    # 30-49 (7 organs, 560 registrations to the exact model) the largest
+    # was 1.7 x 10^4, a noise-free run on a 60 mm curvature radius 0.23 mm
+    # off; the earlier 10^4 flagged 15 of those 20 accurate runs.
+    max_condition_number: float = 1e5
     # The achieved residual against the expected noise (only when the
     # noise is given): above this the model and the touches disagree (a
     # CAD model that differs from the organ, a bad probe).
@@ -409,6 +435,15 @@ class TrustLimits:
     neighbours: int = 3
     neighbour_radius_m: float = 8e-3
     min_residual_m: float = 0.05e-3
+
+    def validate(self, label="limits"):
+        if not self.max_rms_m > 0:
+            raise ValueError(f"{label}.max_rms_m: {self.max_rms_m} must be positive (m)")
+        if not self.min_sigma_m >= 0:
+            raise ValueError(f"{label}.min_sigma_m: {self.min_sigma_m} must not be negative (m)")
+        if not 0 < self.confidence < 1:
+            raise ValueError(f"{label}.confidence: {self.confidence} must be within (0, 1)")
+        return self
 
 
 def pose_jacobian(Q, normals, center):
@@ -459,7 +494,7 @@ def pose_uncertainty(
             first (``register_touches``), for ``ambiguity``; None: not
             counted.
     """
-    limits = limits or TrustLimits()
+    limits = (limits or TrustLimits()).validate()
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
     Q, n, r = point_to_plane_residuals(surface, A, T)
     center = Q.mean(axis=0)
@@ -490,13 +525,20 @@ def pose_uncertainty(
         cad_covariance = (G @ cad_error.validate().covariance(A) @ G.T)[:6, :6]
         cad_floor = _rms_displacement(cad_covariance, P - center)
         covariance = covariance + cad_covariance
-    spread = 0.0
+    minima = ([1.0], [0.0])
     if solutions:
         bias = z if with_bias else None
-        spread = ambiguity(
+        minima = _minima(
             surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, floor
         )
+    spread = _mixture_rms(*minima)
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
+    # The noise's part at no less than min_sigma_m, the CAD error's as stated.
+    inflate = max(limits.min_sigma_m / sigma, 1.0) ** 2 if sigma > 0 else 1.0
+    noise_part = full[:6, :6] * inflate
+    bound = rms_quantile(
+        covariance - full[:6, :6] + noise_part, P - center, limits.confidence, *minima
+    )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if correlation > limits.max_residual_correlation and scale > limits.min_residual_m:
@@ -505,7 +547,7 @@ def pose_uncertainty(
             f"{limits.max_residual_correlation:g}): the CAD model and the organ differ "
             "smoothly, or the touches share a bias"
         )
-    if total > limits.max_floor_rms_m:
+    if bound > limits.max_rms_m:
         parts = []
         if cad_floor:
             parts.append(
@@ -514,11 +556,19 @@ def pose_uncertainty(
             )
         if spread:
             parts.append(f"other minima that fit about as well {spread * 1e3:.2f} mm")
-        part = ""
+        part = f"the touches' noise {floor * 1e3:.2f} mm"
         if parts:
-            part = f" (the touches' noise {floor * 1e3:.2f} mm, " + ", ".join(parts) + ")"
+            part += ", " + ", ".join(parts)
+        at = ""
+        if inflate > 1:
+            at = (
+                f" at a touch noise of {limits.min_sigma_m * 1e3:g} mm, the least it assumes "
+                f"(the residuals' {sigma * 1e3:.3f} mm would vouch for any geometry)"
+            )
         reasons.append(
-            f"predicted floor {total * 1e3:.2f} mm{part} above {limits.max_floor_rms_m * 1e3:g} mm"
+            f"the registration RMS may exceed {limits.max_rms_m * 1e3:g} mm: its "
+            f"{limits.confidence:.0%} bound is {bound * 1e3:.2f} mm{at} (predicted floor "
+            f"{total * 1e3:.2f} mm: {part})"
         )
     if condition > limits.max_condition_number:
         reasons.append(
@@ -543,6 +593,8 @@ def pose_uncertainty(
         touch_bias_std_m=float(np.sqrt(full[6, 6])) if with_bias else float("nan"),
         cad_floor_rms_m=cad_floor,
         ambiguity_rms_m=spread,
+        rms_bound_m=bound,
+        confidence=limits.confidence,
     )
 
 
@@ -559,9 +611,51 @@ def _rms_displacement(covariance, d):
     return float(np.sqrt(max(np.mean(variance), 0.0)))
 
 
+def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=20000):
+    """The q-quantile of the registration RMS over points d (from the centre), m.
+
+    A pose error delta ~ N(0, covariance) moves the points by A_p delta
+    (``_rms_displacement``), so the squared RMS is the quadratic form
+    delta^T M delta, M the mean of A_p^T A_p: a weighted sum of six chi^2(1)
+    variables, whose quantile has no closed form. It is drawn (a fixed
+    seed: the same answer every call), each draw about one of the minima of
+    ``_minima`` (the chosen one at distance 0), picked with its weight:
+    RMS^2 = d_k^2 + delta^T M delta.
+    """
+    d = np.asarray(d, dtype=float).reshape(-1, 3)
+    A = np.zeros((len(d), 3, 6))
+    A[:, :, :3] = -np.array([_skew(p) for p in d]).reshape(-1, 3, 3)
+    A[:, :, 3:] = np.eye(3)
+    M = np.einsum("pki,pkj->ij", A, A) / max(len(d), 1)
+    value, vector = np.linalg.eigh(0.5 * (covariance + covariance.T))
+    L = vector * np.sqrt(np.clip(value, 0.0, None))
+    rng = np.random.default_rng(0)
+    delta = rng.standard_normal((draws, 6)) @ L.T
+    squared = np.einsum("ni,ij,nj->n", delta, M, delta)
+    w = np.asarray(weights, dtype=float)
+    if len(w) > 1:
+        k = rng.choice(len(w), size=draws, p=w / w.sum())
+        squared = squared + np.asarray(distances, dtype=float)[k] ** 2
+    return float(np.sqrt(np.quantile(squared, q)))
+
+
+def _mixture_rms(weights, distances):
+    """The RMS of the minima's mixture, sqrt(sum_k w_k d_k^2), m."""
+    w = np.asarray(weights, dtype=float)
+    return float(np.sqrt(np.sum(w / w.sum() * np.square(distances))))
+
+
 def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
     """How far from the chosen pose the other local minima that fit about as
-    well lie: the RMS over ``points`` of sum_k w_k d_k^2, m.
+    well lie: the RMS over ``points`` of sum_k w_k d_k^2, m (``_minima``)."""
+    return _mixture_rms(
+        *_minima(surface, A, solutions, best, points, sigma, z, bias_prior_m, same_m)
+    )
+
+
+def _minima(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
+    """The distinct minima of the multi-start and how well each fits:
+    (weights w_k, distances d_k), the chosen one first (w 1, d 0).
 
     The covariance describes the minimum the multi-start chose; a noise draw
     on a barely observed organ leaves other minima nearly as low (seen on a
@@ -602,8 +696,7 @@ def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=N
         kept.append(T)
         weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
         distances.append(near[0])
-    w = np.array(weights) / np.sum(weights)
-    return float(np.sqrt(np.sum(w * np.square(distances))))
+    return np.array(weights) / np.sum(weights), np.array(distances)
 
 
 def neighbour_correlation(points, residuals, k=3, radius=8e-3):

@@ -743,6 +743,7 @@ def registration_note(result):
     note = f"residual {u.residual_rms_m * 1e3:.2f}, floor {u.floor_rms_m * 1e3:.2f} mm"
     if u.cad_floor_rms_m or u.ambiguity_rms_m:
         note += f" ({u.total_floor_rms_m * 1e3:.2f} with the CAD error and other minima)"
+    note += f", {u.confidence:.0%} bound {u.rms_bound_m * 1e3:.2f} mm"
     if np.isfinite(u.touch_bias_m):
         note += f", touch bias {u.touch_bias_m * 1e3:+.2f} mm/e-fold"
     return note + ("" if u.trusted else ", UNTRUSTED")
