@@ -16,7 +16,7 @@ from systems.estimation.constants import (
     DEFAULT_MAX_MISALIGNMENT_M,
     DEFORMATIONS,
     FIDELITIES,
-    GP_HYPERPARAMETERS,
+    GP_MODELS,
     MM,
     REGISTRATION_METHODS,
     STRATEGY_NAMES,
@@ -856,9 +856,9 @@ def make_parser():
     rep.add_argument(
         "--gp",
         default="fixed",
-        choices=GP_HYPERPARAMETERS,
-        help="the GP's hyperparameters: the paper's fixed ones, or maximum likelihood "
-        "refitted every 10 observations",
+        choices=list(GP_MODELS),
+        help="the GP: the paper's fixed hyperparameters (fixed), maximum likelihood "
+        "refitted every 10 observations (ml), or either on log stiffness (log, log_ml)",
     )
     rep.add_argument(
         "--grid-n",

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 # SI inside; the summary speaks the paper's mm and degrees.
-from systems.estimation.constants import MM
+from systems.estimation.constants import MM, gp_model
 
 # Where the map is scored in the summary: strategy probes after the initial
 # design (the paper's 100 EI probes came after 19).
@@ -104,8 +104,10 @@ def run_session(
         registration: "robust" or the paper's "cmu" (None: the scenario's).
         figures: Write the maps and the registration view (PNG) and the
             ground truth (CSV); a sweep's runs go without.
-        gp_hyperparameters: "fixed" or "ml" (None: the scenario's,
-            ``estimator.gp_hyperparameters``).
+        gp_hyperparameters: The GP model (``constants.GP_MODELS``): "fixed"
+            (the paper's), "ml" (maximum likelihood), "log" or "log_ml"
+            (the same on log stiffness); None: the scenario's
+            (``estimator.gp_hyperparameters`` and ``gp_output``).
         meshcat_host: The interface the recording's Meshcat listens on
             (None: 127.0.0.1, this machine only; "*": every interface).
         overwrite: Replace an earlier session's probe log in ``out``
@@ -136,10 +138,11 @@ def run_session(
 
     scenario = realize_pose(load_scenario(scenario_name), seed)
     if gp_hyperparameters is not None:
+        hyperparameters, output = gp_model(gp_hyperparameters)
         scenario = dataclasses.replace(
             scenario,
             estimator=dataclasses.replace(
-                scenario.estimator, gp_hyperparameters=gp_hyperparameters
+                scenario.estimator, gp_hyperparameters=hyperparameters, gp_output=output
             ).validate(),
         )
     strategy = strategy or scenario.estimator.strategy
@@ -306,6 +309,7 @@ def run_session(
             # maximum-likelihood refit; the curve's maps use these).
             "gp": {
                 "hyperparameters": scenario.estimator.gp_hyperparameters,
+                "output": scenario.estimator.gp_output,
                 "length_scale_mm": gp.length_scale / MM,
                 "sigma_f": gp.sigma_f,
                 "alpha": gp.alpha,

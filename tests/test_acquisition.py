@@ -188,6 +188,43 @@ def test_level_set_finds_an_analytic_stiff_region(seed):
     assert max(iou) >= 0.8
 
 
+def test_level_set_on_a_log_gp_states_its_threshold_in_n_per_m():
+    """The same candidates in N/m and on a log scale: the threshold is twice
+    the baseline either way, and each is classified alike (eps: 5 % of h)."""
+    lse = LevelSetEstimation(contrast=2.0, beta=9.0, accuracy=0.05)
+    grid = np.r_[np.full(80, 100.0), np.full(20, 600.0)]
+    log = ProposalContext(grid_mean=np.log(grid), to_latent=np.log, from_latent=np.exp)
+    assert lse.threshold(np.log(grid), log) == pytest.approx(200.0)
+    h, eps = lse.latent_threshold(np.log(grid), log)
+    assert h == pytest.approx(np.log(200.0)) and eps == pytest.approx(np.log(1.05))
+    # Intervals of +-3 sigma on the log scale: 600 N/m at sigma 0.1 is stiff,
+    # 100 N/m not, 200 N/m (the threshold) open.
+    mean, std = np.log([600.0, 100.0, 200.0]), np.array([0.1, 0.1, 0.1])
+    assert lse.classify(mean, std, h, eps).tolist() == [1, -1, 0]
+    assert lse.propose(mean, std, np.zeros((3, 2)), mean, 0, None, log) == 2
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_level_set_on_a_log_gp_finds_the_analytic_stiff_region(seed):
+    from systems.estimation.gp import StiffnessGP
+    from systems.estimation.metrics import map_metrics
+    from systems.estimation.planner import ProbePlanner
+
+    roi = RegionOfInterest.rectangle(0, 0.04, 0, 0.03)
+    gp = StiffnessGP(output="log")
+    planner = ProbePlanner(roi, strategy="lse", gp=gp, grid_n=60, seed=seed)
+    truth = _two_features(planner.candidates)
+    rng = np.random.default_rng(seed)
+    iou = []
+    for k in range(19 + 40):
+        xy = planner.next_target()
+        planner.observe(xy, _two_features(xy[None])[0] * (1 + 0.05 * rng.normal()))
+        planner.mark_tried(xy, 1e-3)
+        if k >= 19:
+            iou.append(map_metrics(planner.gp.predict_grid(), truth).iou)
+    assert max(iou) >= 0.8
+
+
 def test_plug_in_ei_does_not_chase_an_outlier():
     # One noisy reading far above the posterior mean sets the paper's
     # incumbent out of reach: its EI is then highest wherever the std is,

@@ -185,3 +185,40 @@ def test_posterior_mean_at_the_observations():
     X, y = _bump_data(1, n=40)
     gp = StiffnessGP().fit(X, y)
     np.testing.assert_allclose(gp.predict_observed(), gp.predict(X), rtol=1e-10)
+
+
+def test_a_log_gp_is_the_gp_of_log_stiffness_returned_in_n_per_m():
+    X, y, Xq = random_data(9, n=40)
+    log_gp = StiffnessGP(output="log").fit(X, y)
+    ref = StiffnessGP().fit(X, np.log(y))
+    mu, sigma = ref.predict(Xq, return_std=True)
+    mean, std = log_gp.predict(Xq, return_std=True)
+    # The posterior median exp(mu), and the delta method's exp(mu) sigma.
+    np.testing.assert_allclose(mean, np.exp(mu), rtol=1e-12)
+    np.testing.assert_allclose(std, np.exp(mu) * sigma, rtol=1e-12)
+    np.testing.assert_allclose(log_gp.y_train_, y, rtol=1e-12)
+    np.testing.assert_allclose(log_gp.latent_y_train_, np.log(y), rtol=1e-12)
+    _, cov = log_gp.predict(Xq, return_cov=True)
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), std, rtol=1e-6)
+    # Incremental, with a grid: the same as the full fit; the strategies'
+    # latent grid is the log GP's own.
+    inc = StiffnessGP(output="log").fit(X[:5], y[:5])
+    inc.set_prediction_grid(Xq)
+    for x_i, y_i in zip(X[5:], y[5:], strict=True):
+        inc.add(x_i, y_i)
+    np.testing.assert_allclose(inc.predict_grid(), mean, rtol=1e-9)
+    np.testing.assert_allclose(inc.latent_grid(), mu, rtol=1e-9)
+    np.testing.assert_allclose(inc.predict_observed(), np.exp(ref.predict_observed()), rtol=1e-9)
+    # Its likelihood is that of the log data (what the optimizer maximizes).
+    assert log_gp.log_marginal_likelihood() == pytest.approx(ref.log_marginal_likelihood())
+
+
+def test_a_log_gp_refuses_what_it_cannot_take():
+    X, y, _ = random_data(10, n=10)
+    y[3] = -5.0
+    with pytest.raises(ValueError, match="not positive: a log GP"):
+        StiffnessGP(output="log").fit(X, y)
+    with pytest.raises(ValueError, match="not positive: a log GP"):
+        StiffnessGP(output="log").fit(X[:3], np.abs(y[:3])).add(X[3], 0.0)
+    with pytest.raises(ValueError, match="output must be one of stiffness, log"):
+        StiffnessGP(output="logarithm")

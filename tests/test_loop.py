@@ -49,6 +49,25 @@ def test_ml_hyperparameters_are_refitted_on_their_schedule_only(phantom):
         EstimatorConfig(gp_hyperparameters="map").validate()
 
 
+def test_the_loop_maps_log_stiffness_when_asked(phantom):
+    config = EstimatorConfig(gp_output="log", gp_hyperparameters="ml")
+    loop = PalpationLoop(roi_over_apex(PAPER_X_CR), surface=None, config=config, seed=1)
+    for _ in run(loop, phantom, 25):
+        pass
+    gp = loop.planner.gp
+    assert gp.output == "log"
+    np.testing.assert_allclose(gp.latent_y_train_, np.log(gp.y_train_))
+    mean, std = loop.stiffness_map()
+    assert np.all(mean > 0) and np.all(std >= 0)
+    with pytest.raises(ValueError, match="gp_output: 'ln' is not one of stiffness, log"):
+        EstimatorConfig(gp_output="ln").validate()
+    from systems.estimation.constants import gp_model
+
+    assert gp_model("log_ml") == ("ml", "log")
+    with pytest.raises(ValueError, match="GP 'lml' is not one of fixed, ml, log, log_ml"):
+        gp_model("lml")
+
+
 def test_the_pose_gain_comes_with_the_registration_and_is_zero_off_the_organ(phantom):
     roi = roi_over_apex(PAPER_X_CR)
     loop = PalpationLoop(roi, surface=phantom, config=EstimatorConfig(strategy="joint"))

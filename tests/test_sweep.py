@@ -207,6 +207,11 @@ def test_tasks_are_every_combination_with_unique_ids():
     ids = {t.task_id for t in both}
     assert {t.task_id for t in parse_sweep(SMALL).tasks()} < ids
     assert sum("__gpml__" in i for i in ids) == len(both) // 2
+    # The GP on log stiffness is a value of the same axis.
+    logs = parse_sweep(dict(SMALL, gp=["log", "log_ml"])).tasks()
+    assert {t.task_id.split("__")[3] for t in logs} == {"gplog", "gplog_ml"}
+    with pytest.raises(SweepError, match="'ln' is not one of fixed, ml, log, log_ml"):
+        parse_sweep(dict(SMALL, gp=["ln"]))
 
 
 def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):

@@ -9,7 +9,7 @@ from diagrams.session import CHECKPOINTS, IOU_TARGET
 from systems.estimation.constants import (
     DEFORMATIONS,
     FIDELITIES,
-    GP_HYPERPARAMETERS,
+    GP_MODELS,
     STRATEGY_NAMES,
 )
 
@@ -36,7 +36,8 @@ class SweepTask:
         probes: All probes, the initial design included (None: the
             scenario's own budget).
         deformation: The CMU's depth model.
-        gp: The GP's hyperparameters, "fixed" (the paper's) or "ml".
+        gp: The GP model (``constants.GP_MODELS``): "fixed" (the paper's),
+            "ml", "log" or "log_ml".
     """
 
     kind: str
@@ -76,8 +77,9 @@ class Sweep:
     datasets: list[str] = field(default_factory=list)
     # Strategies (systems.estimation.constants.STRATEGY_NAMES).
     strategies: list[str] = field(default_factory=list)
-    # The GP's hyperparameters, each strategy run with each: fixed (the
-    # paper's) and/or ml (maximum likelihood on a schedule).
+    # The GP models, each strategy run with each: fixed (the paper's), ml
+    # (maximum likelihood on a schedule), log and log_ml (the same on log
+    # stiffness).
     gp: list[str] = field(default_factory=lambda: ["fixed"])
     # Seeds of the strategy's choices and the sensor noise (the file may
     # give a count N for 0 .. N-1).
@@ -201,7 +203,7 @@ def parse_sweep(data, source="sweep"):
         "datasets": names("datasets"),
         "strategies": names("strategies", STRATEGY_NAMES, required=True),
         "fidelity": names("fidelity", FIDELITIES) or ["quasistatic"],
-        "gp": names("gp", GP_HYPERPARAMETERS) or ["fixed"],
+        "gp": names("gp", list(GP_MODELS)) or ["fixed"],
     }
     if not expanded["scenarios"] and not expanded["datasets"]:
         fail("scenarios", "the sweep names no scenario and no dataset: give one or both")

@@ -96,11 +96,17 @@ class ProposalContext:
             gives ``information.probe_information_gain``: the fraction of
             the predicted mean-square error it removes); None before there
             is a registration to predict it from.
+        to_latent, from_latent: Stiffness (N/m) to the values the posterior
+            is in, and back (``StiffnessGP.to_latent``: the log for a GP on
+            log stiffness); None: the posterior is in N/m. The means above
+            and the posterior a strategy is given are in those values.
     """
 
     observed_mean: np.ndarray | None = None
     grid_mean: np.ndarray | None = None
     pose_gain: Callable[[np.ndarray], np.ndarray] | None = None
+    to_latent: Callable[[np.ndarray], np.ndarray] | None = None
+    from_latent: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 class ProbingStrategy:
@@ -255,13 +261,29 @@ class LevelSetEstimation(ProbingStrategy):
         if self.threshold_N_per_m is not None:
             return float(self.threshold_N_per_m)
         grid = None if context is None else context.grid_mean
-        return float(self.contrast * np.median(mean if grid is None else grid))
+        median = np.median(mean if grid is None else grid)
+        # The median of the latent values is that of the stiffness (a
+        # monotone map): the baseline in N/m either way.
+        if context is not None and context.from_latent is not None:
+            median = context.from_latent(median)
+        return float(self.contrast * median)
 
-    def classify(self, mean, std, h):
-        """+1 stiff, -1 not stiff, 0 unclassified, per candidate."""
+    def latent_threshold(self, mean, context=None):
+        """(h, eps) in the posterior's values: the threshold and the tolerance
+        ``accuracy`` h mapped through ``context.to_latent`` (in N/m: h and
+        accuracy h; for a log GP: log h and log(1 + accuracy))."""
+        h = self.threshold(mean, context)
+        if context is None or context.to_latent is None:
+            return h, self.accuracy * abs(h)
+        h_latent = float(context.to_latent(h))
+        return h_latent, float(context.to_latent(h * (1 + self.accuracy))) - h_latent
+
+    def classify(self, mean, std, h, eps=None):
+        """+1 stiff, -1 not stiff, 0 unclassified, per candidate (eps:
+        the tolerance, default ``accuracy`` |h|)."""
         half = np.sqrt(self.beta) * np.asarray(std, dtype=float)
         mean = np.asarray(mean, dtype=float)
-        eps = self.accuracy * abs(h)
+        eps = self.accuracy * abs(h) if eps is None else eps
         label = np.zeros(mean.shape, dtype=int)
         label[mean - half + eps > h] = 1
         label[mean + half - eps <= h] = -1
@@ -275,9 +297,9 @@ class LevelSetEstimation(ProbingStrategy):
 
     def score(self, mean, std, context=None):
         """The ambiguity, with classified candidates below every unclassified one."""
-        h = self.threshold(mean, context)
+        h, eps = self.latent_threshold(mean, context)
         a = self.ambiguity(mean, std, h)
-        unclassified = self.classify(mean, std, h) == 0
+        unclassified = self.classify(mean, std, h, eps) == 0
         if unclassified.any():
             a = np.where(unclassified, a, -np.inf)
         return a

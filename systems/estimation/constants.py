@@ -12,6 +12,27 @@ STRATEGY_NAMES = ("ei", "ei_plugin", "grid", "joint", "lse", "maxvar", "ucb", "u
 # paper's fixed values, or type-II maximum likelihood refitted on a schedule.
 GP_HYPERPARAMETERS = ("fixed", "ml")
 
+# What the GP models (``systems.estimation.gp.StiffnessGP(output=)``): the
+# stiffness (the paper) or its log.
+GP_OUTPUTS = ("stiffness", "log")
+
+# The GP as the command line and the sweep files name it (``--gp``, a
+# sweep's ``gp:``): its hyperparameters and what it models in one name.
+GP_MODELS = {
+    "fixed": ("fixed", "stiffness"),
+    "ml": ("ml", "stiffness"),
+    "log": ("fixed", "log"),
+    "log_ml": ("ml", "log"),
+}
+
+
+def gp_model(name):
+    """(gp_hyperparameters, gp_output) of a GP model's name (``GP_MODELS``)."""
+    if name not in GP_MODELS:
+        raise ValueError(f"GP {name!r} is not one of {', '.join(GP_MODELS)}")
+    return GP_MODELS[name]
+
+
 # The palpation station's fidelities (``diagrams.station``): the controlled
 # robot simulated, or each probe answered by posed contact queries.
 FIDELITIES = ("dynamic", "quasistatic")

@@ -32,7 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from systems.estimation.aiming import aim_for_contact
-from systems.estimation.constants import DEFORMATIONS, GP_HYPERPARAMETERS, STRATEGY_NAMES
+from systems.estimation.constants import (
+    DEFORMATIONS,
+    GP_HYPERPARAMETERS,
+    GP_OUTPUTS,
+    STRATEGY_NAMES,
+)
 from systems.estimation.errors import check_wavelength_range
 from systems.estimation.gp import StiffnessGP
 from systems.estimation.information import pose_information, probe_information_gain
@@ -79,6 +84,8 @@ class EstimatorConfig:
     gp_hyperparameters: str = "fixed"
     gp_refit_from: int = 10
     gp_refit_every: int = 10
+    # What the GP models: the stiffness (the paper) or its log (gp.StiffnessGP).
+    gp_output: str = "stiffness"
     # The CMU's multi-start schedule: the first registration (all seeds)
     # once this many usable probes are in, again every reregister_every
     # usable probes after it; one refinement from the last estimate between.
@@ -128,6 +135,11 @@ class EstimatorConfig:
             self.gp_hyperparameters in GP_HYPERPARAMETERS,
             "gp_hyperparameters",
             f"{self.gp_hyperparameters!r} is not one of {', '.join(GP_HYPERPARAMETERS)}",
+        )
+        require(
+            self.gp_output in GP_OUTPUTS,
+            "gp_output",
+            f"{self.gp_output!r} is not one of {', '.join(GP_OUTPUTS)}",
         )
         require(self.gp_refit_from >= 2, "gp_refit_from", "the likelihood needs at least 2")
         require(self.gp_refit_every >= 1, "gp_refit_every", "must be at least 1")
@@ -208,7 +220,12 @@ class PalpationLoop:
                 f"the initial design needs the ROI's {n_vertices} vertices; "
                 f"{n_initial} initial probes are fewer"
             )
-        gp = StiffnessGP(length_scale=c.gp_length_scale_m, sigma_f=c.gp_sigma_f, alpha=c.gp_alpha)
+        gp = StiffnessGP(
+            length_scale=c.gp_length_scale_m,
+            sigma_f=c.gp_sigma_f,
+            alpha=c.gp_alpha,
+            output=c.gp_output,
+        )
         self.planner = ProbePlanner(
             roi,
             strategy=c.strategy if strategy is None else strategy,

@@ -188,7 +188,7 @@ def map_curve(gp, sample_counts, grid, truth, threshold=None):
             curve.append(None)
             continue
         if n not in by_count:
-            prefix = StiffnessGP(gp.length_scale, gp.sigma_f, gp.alpha, gp.normalize_y)
+            prefix = StiffnessGP(gp.length_scale, gp.sigma_f, gp.alpha, gp.normalize_y, gp.output)
             by_count[n] = map_metrics(prefix.fit(X[:n], y[:n]).predict(grid), truth, thr)
         curve.append(by_count[n])
     return curve

@@ -73,7 +73,10 @@ class ProbePlanner:
         elif self.gp.n_samples_ == 0:
             target = self.candidates[self.rng.integers(len(self.candidates))]
         else:
-            mean, std = self.gp.predict_grid(return_std=True)
+            # The strategies work in the GP's own values (the log of the
+            # stiffness for a log GP); a threshold in N/m goes through
+            # the context's to_latent.
+            mean, std = self.gp.latent_grid(return_std=True)
             pool = np.arange(len(self.candidates))
             if not self.strategy.fixed_plan:
                 mask = self.untried if available is None else self.untried & available
@@ -83,15 +86,17 @@ class ProbePlanner:
                 if pool.size == 0:
                     raise ValueError("no candidate is available")
             context = ProposalContext(
-                observed_mean=self.gp.predict_observed(),
+                observed_mean=self.gp.latent_observed(),
                 grid_mean=mean,
                 pose_gain=pose_gain,
+                to_latent=self.gp.to_latent,
+                from_latent=self.gp.from_latent,
             )
             i = self.strategy.propose(
                 mean[pool],
                 std[pool],
                 self.candidates[pool],
-                self.gp.y_train_,
+                self.gp.latent_y_train_,
                 self.n_placed,
                 self.rng,
                 context=context,

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
 from systems.estimation.acquisition import make_strategy
+from systems.estimation.constants import GP_MODELS, gp_model
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.loop import EstimatorConfig, PalpationLoop
 from systems.estimation.metrics import map_metrics, recall_curve_auc, stiff_threshold
@@ -199,6 +200,7 @@ def replay(
     log_path=None,
     progress=None,
     gp_hyperparameters="fixed",
+    gp_output="stiffness",
 ):
     """Replay BO-guided probing on a recorded dataset.
 
@@ -216,7 +218,10 @@ def replay(
             record's ``note`` names the slot it replays).
         progress: Called with each step's dict as it is made.
         gp_hyperparameters: "fixed" (the paper's) or "ml" (maximum
-            likelihood on ``EstimatorConfig``'s schedule).
+            likelihood on ``EstimatorConfig``'s schedule); or a GP model's
+            name (``constants.GP_MODELS``: "log", "log_ml"), which sets
+            ``gp_output`` too.
+        gp_output: What the GP models: "stiffness" (the paper) or "log".
 
     Returns:
         ReplayResult.
@@ -248,8 +253,14 @@ def replay(
     if isinstance(strategy, str):
         kwargs = {"budget": n_probes} if strategy == "grid" else {}
         strategy = make_strategy(strategy, **kwargs)
+    if gp_hyperparameters in GP_MODELS:
+        gp_hyperparameters, output = gp_model(gp_hyperparameters)
+        gp_output = output if output != "stiffness" else gp_output
     config = EstimatorConfig(
-        strategy=strategy.name, grid_n=grid_n, gp_hyperparameters=gp_hyperparameters
+        strategy=strategy.name,
+        grid_n=grid_n,
+        gp_hyperparameters=gp_hyperparameters,
+        gp_output=gp_output,
     )
     loop = PalpationLoop(
         truth.roi, config=config, seed=seed, n_initial=n_initial, strategy=strategy
