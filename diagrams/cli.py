@@ -517,7 +517,15 @@ def cmd_scenarios(args):
     from models.scenarios import SCENARIOS_FILE, load_scenario, scenario_specs
 
     filename = args.file or SCENARIOS_FILE
-    for name, spec in scenario_specs(filename):
+    # FILE.yaml:NAME, the form palpate run takes: that one scenario (its
+    # reader names a wrong NAME).
+    path, _, only = filename.partition(".yaml:")
+    if only:
+        filename = path + ".yaml"
+        specs = [(only, args.file)]
+    else:
+        specs = scenario_specs(filename)
+    for name, spec in specs:
         print(f"{name:18s} {load_scenario(spec).description}")
     print(f"(from {filename})")
     return 0

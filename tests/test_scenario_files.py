@@ -67,6 +67,17 @@ def test_named_scenarios_in_a_file_are_chosen_by_name(user_files):
         load_scenario(str(user_files / "absent.yaml"))
 
 
+def test_palpate_scenarios_lists_one_scenario_of_a_file_by_name(user_files, capsys):
+    from diagrams.cli import main
+
+    two = str(user_files / "two.yaml")
+    assert main(["scenarios", f"{two}:second"]) == 0
+    out = capsys.readouterr().out
+    assert "second" in out and "my phantom" in out and "first" not in out
+    assert main(["scenarios", f"{two}:third"]) == 2
+    assert "unknown scenario 'third'" in capsys.readouterr().err
+
+
 def test_a_bad_field_in_a_users_file_is_named(user_files):
     bad = user_files / "bad.yaml"
     bad.write_text(ONE.replace("strategy: uniform", "strategy: thompson"))

@@ -74,8 +74,10 @@ def dataset_roi(dataset, area_tolerance=0.01):
     """The region of interest of a recorded dataset: its usable contacts' hull."""
     points, _ = dataset.stiffness()
     if len(points) < 3:
+        where = dataset.source or dataset.name
         raise ReplayError(
-            f"{dataset.name}: {len(points)} usable probes; a region of interest needs 3"
+            f"{where}: {len(points)} usable probes of {len(dataset.records)}; a region of "
+            "interest needs 3 (a replay needs the whole recorded set)"
         )
     return RegionOfInterest.hull(points[:, :2], area_tolerance=area_tolerance)
 
