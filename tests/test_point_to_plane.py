@@ -166,32 +166,40 @@ def random_waves(points, rms, wavelength_range, rng, n_waves=64):
 
 
 def test_a_stated_cad_error_predicts_what_it_costs_the_pose(phantom):
-    """The CAD model's error propagated through the fit (the sandwich
-    covariance) against 200 draws of a smooth error under the touches."""
+    """The CAD model's error against 100 draws of a smooth error under the
+    touches: stated, the polish is generalized least squares and its
+    predicted cost holds; unstated, ordinary least squares pays more."""
     rms, waves = 0.3e-3, (0.02, 0.04)
+    noise = 0.1e-3
     clean = touches(phantom, PAPER_X_CR, n=60)
     pts = points(clean)
     C = np.array([r.contact_point for r in clean])
+    stated = CadError(rms, waves)
     rng = np.random.default_rng(11)
-    errors = []
-    for _ in range(200):
-        d = random_waves(C, rms, waves, rng)
+    gls, ols = [], []
+    for _ in range(100):
+        d = random_waves(C, rms, waves, rng) + rng.normal(0, noise, len(C))
         moved = [
             dataclasses.replace(r, contact_point=r.contact_point + di * r.normal)
             for r, di in zip(clean, d, strict=True)
         ]
-        result = register(phantom, moved, initial_guesses=[PAPER_X_CR], touch_bias_prior_m=None)
-        errors.append(registration_rms(result.transform, PAPER_X_CR, pts))
-    observed = np.sqrt(np.mean(np.square(errors)))
-    stated = CadError(rms, waves)
+        kwargs = dict(initial_guesses=[PAPER_X_CR], touch_bias_prior_m=None, noise_m=noise)
+        T = register(phantom, moved, cad_error=stated, **kwargs).transform
+        gls.append(registration_rms(T, PAPER_X_CR, pts))
+        ols.append(registration_rms(register(phantom, moved, **kwargs).transform, PAPER_X_CR, pts))
+    observed = np.sqrt(np.mean(np.square(gls)))
     u = register(
-        phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=1e-5, cad_error=stated
+        phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=noise, cad_error=stated
     ).uncertainty
-    assert u.cad_floor_rms_m == pytest.approx(observed, rel=0.3)
+    assert u.total_floor_rms_m == pytest.approx(observed, rel=0.3)
+    assert u.total_floor_rms_m == pytest.approx(np.hypot(u.floor_rms_m, u.cad_floor_rms_m))
+    # Weighing the touches by the error's covariance moves the pose less
+    # than ordinary least squares does (measured over 100 draws: 0.58
+    # against 0.72 mm; predicted 0.51).
+    assert observed < 0.9 * np.sqrt(np.mean(np.square(ols)))
     # A smooth error moves the pose more than white noise of its size.
     white = register(phantom, clean, initial_guesses=[PAPER_X_CR], noise_m=rms).uncertainty
-    assert u.cad_floor_rms_m > 1.5 * white.floor_rms_m  # 0.71 against 0.33 mm
-    assert u.total_floor_rms_m == pytest.approx(np.hypot(u.floor_rms_m, u.cad_floor_rms_m))
+    assert u.cad_floor_rms_m > white.floor_rms_m  # 0.42 against 0.33 mm
     # Stated large enough, it is a reason not to trust the pose.
     u = register(phantom, clean, cad_error=CadError(3e-3, waves)).uncertainty
     assert not u.trusted and any("CAD model's stated" in r for r in u.reasons)

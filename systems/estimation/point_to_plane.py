@@ -40,6 +40,7 @@ estimate is X_CR.
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from systems.estimation.constants import (
     DEFAULT_MAX_MISALIGNMENT_DEG,
@@ -510,19 +511,29 @@ def pose_uncertainty(
     sigma = float(noise_m) if noise_m is not None else scale
     eig = observability(Q, n)[0]
     condition = float(eig[-1] / eig[0]) if eig[0] > 0 else np.inf
-    information = J.T @ J
+    stated = cad_error is not None and cad_error.validate().rms_m > 0
+    # The residuals' covariance: the noise's, and a stated CAD error's
+    # (the fit is then generalized least squares, ``register_touches``).
+    K = cad_error.covariance(A) if stated else np.zeros((k, k))
+    C = sigma**2 * np.eye(k) + K
+    Jw = np.linalg.solve(C, J) if stated else J / sigma**2
+    information = J.T @ Jw
     if with_bias and bias_prior_m:
-        information[6, 6] += (sigma / bias_prior_m) ** 2
+        information[6, 6] += 1.0 / bias_prior_m**2
     inverse = np.linalg.pinv(information)
-    full = sigma**2 * inverse
+    # The estimate's sensitivity to the residuals, G = (J^T C^-1 J)^-1 J^T C^-1,
+    # and each part's covariance through it (their sum is the inverse).
+    G = inverse @ Jw.T
+    full = sigma**2 * (G @ G.T)
+    if with_bias and bias_prior_m:
+        full = full + inverse @ np.diag([0.0] * 6 + [1.0 / bias_prior_m**2]) @ inverse
     covariance = full[:6, :6]
     P_R = A if points is None else np.asarray(points, float).reshape(-1, 3)
     P = transform_points(T, P_R)
     floor = _rms_displacement(covariance, P - center)
     cad_floor = 0.0
-    if cad_error is not None:
-        G = inverse @ J.T
-        cad_covariance = (G @ cad_error.validate().covariance(A) @ G.T)[:6, :6]
+    if stated:
+        cad_covariance = (G @ K @ G.T)[:6, :6]
         cad_floor = _rms_displacement(cad_covariance, P - center)
         covariance = covariance + cad_covariance
     minima = ([1.0], [0.0])
@@ -747,6 +758,7 @@ def refine_point_to_plane(
     z=None,
     beta=0.0,
     bias_prior_m=None,
+    covariance=None,
 ):
     """Levenberg-Marquardt on the point-to-plane residuals of touches A (R) from X_CR = T.
 
@@ -767,6 +779,14 @@ def refine_point_to_plane(
             with z (k,) given, each touch's residual is r - beta z and beta
             (m) is estimated with the pose, under a zero-mean Gaussian prior
             of standard deviation ``bias_prior_m``; None: no bias term.
+        covariance: (k, k) the residuals' covariance, m^2, for generalized
+            least squares (with ``robust=False``): the cost is
+            e^T C^-1 e, the residuals whitened by C's Cholesky factor
+            (Aitken 1935). A CAD model's stated error correlates the
+            touches' residuals (``CadError.covariance``): ordinary least
+            squares then moves the pose with the error's smooth part, and
+            the generalized one, the best linear unbiased estimator, by
+            less. None: ordinary (or robust) least squares.
 
     Returns:
         (T, residuals (k,) less the bias, iterations, converged, beta).
@@ -777,10 +797,20 @@ def refine_point_to_plane(
     with_bias = z is not None
     z = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
     c = _CAUCHY_K
+    L = None
+    if covariance is not None:
+        if robust:
+            raise ValueError("generalized least squares (covariance) is for robust=False")
+        L = np.linalg.cholesky(np.asarray(covariance, dtype=float))
+        # Whitened residuals have unit variance: the prior's scale is 1.
+        scale = 1.0
+
+    def whiten(x):
+        return x if L is None else solve_triangular(L, x, lower=True)
 
     def evaluate(T, beta):
         Q, n, r = point_to_plane_residuals(surface, A, T)
-        return Q, n, r - beta * z
+        return Q, n, whiten(r - beta * z)
 
     def prior(s):
         return (s / bias_prior_m) ** 2 if (with_bias and bias_prior_m) else 0.0
@@ -803,13 +833,14 @@ def refine_point_to_plane(
         w = 1.0 / (1.0 + (e / (c * s)) ** 2) if robust else np.ones_like(e)
         if with_bias:
             J = np.hstack([J, -z[:, None]])
+        J = whiten(J)
         H = J.T @ (J * w[:, None])
         g = J.T @ (w * e)
         lam = prior(s)
         if with_bias:
             H[6, 6] += lam
             g[6] += lam * beta
-        L = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
+        lever = np.sqrt(np.mean(np.sum((Q - center) ** 2, axis=1)))
         D = np.diag(np.maximum(np.diag(H), 1e-12 * np.max(np.diag(H))))
         while True:
             dx = -np.linalg.lstsq(H + mu * D, g, rcond=None)[0]
@@ -817,7 +848,7 @@ def refine_point_to_plane(
             beta_new = beta + float(dx[6]) if with_bias else beta
             Q_new, n_new, e_new = evaluate(T_new, beta_new)
             trial = cost(e_new, beta_new, s)
-            step = np.linalg.norm(dx[:3]) * L + np.linalg.norm(dx[3:6])
+            step = np.linalg.norm(dx[:3]) * lever + np.linalg.norm(dx[3:6])
             if with_bias:
                 step += abs(dx[6]) * zs
             if trial <= current:
@@ -877,6 +908,8 @@ def register_touches(
     bias_min_spread=TOUCH_BIAS_MIN_SPREAD,
     bound=None,
     restarts=0,
+    cad_error=None,
+    noise_m=None,
 ):
     """Multi-start robust point-to-plane registration of ``Touch``es.
 
@@ -887,6 +920,12 @@ def register_touches(
             they stop at the first round that does not.
         bound: A ``MisalignmentBound``: the seeds whose solution lies beyond
             it are not chosen (their cost is reported as inf); None: any.
+        cad_error: A ``CadError``, the CAD model's stated error: the final
+            polish is generalized least squares with the residuals'
+            covariance noise^2 I + K (``refine_point_to_plane(covariance=)``;
+            K the error's between the touches); None: ordinary.
+        noise_m: The touches' noise for that covariance, m; None: the
+            residuals' robust scale.
         bias_prior_m: The prior standard deviation of the touch bias beta
             (m per e-fold of stiffness, ``touch_bias_regressor``), estimated
             with the pose; None: no bias term (the touches taken as they
@@ -954,6 +993,10 @@ def register_touches(
     s = _robust_scale(r, 1e-5)
     inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)
     if inliers.sum() >= 6:
+        covariance = None
+        if cad_error is not None and cad_error.rms_m > 0:
+            sigma = s if noise_m is None else float(noise_m)
+            covariance = sigma**2 * np.eye(int(inliers.sum())) + cad_error.covariance(A[inliers])
         T, _, it2, ok, beta = refine_point_to_plane(
             surface,
             A[inliers],
@@ -964,6 +1007,7 @@ def register_touches(
             z=None if z is None else z[inliers],
             beta=beta,
             bias_prior_m=bias_prior_m,
+            covariance=covariance,
         )
         it += it2
         r = point_to_plane_residuals(surface, A, T)[2] - (0.0 if z is None else beta * z)

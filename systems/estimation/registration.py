@@ -597,9 +597,11 @@ def register(
             is, it tries the default seeds about the guess, then raises.
             None: no bound on that part.
         cad_error: ``point_to_plane.CadError``, the CAD model's stated
-            accuracy: its part of the pose's uncertainty is reported
-            (``cad_floor_rms_m``) and counted in the trust flag; None: the
-            model taken as exact.
+            accuracy: the robust method's final polish weighs the touches
+            by it (generalized least squares, the error's covariance
+            between the touches beside their noise), and its part of the
+            pose's uncertainty is reported (``cad_floor_rms_m``) and
+            counted in the trust flag; None: the model taken as exact.
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
@@ -656,6 +658,8 @@ def register(
             bias_prior_m=touch_bias_prior_m,
             bound=bound,
             restarts=3 if len(seeds) > 1 else 0,
+            cad_error=cad_error,
+            noise_m=noise_m,
         )
 
     fit = fit_from(initial_guesses)
