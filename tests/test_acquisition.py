@@ -168,13 +168,16 @@ def test_level_set_classification_rule():
         LevelSetEstimation(contrast=0)
 
 
+@pytest.mark.parametrize("output", ["stiffness", "log"])
 @pytest.mark.parametrize("seed", range(3))
-def test_level_set_finds_an_analytic_stiff_region(seed):
+def test_level_set_finds_an_analytic_stiff_region(seed, output):
+    from systems.estimation.gp import StiffnessGP
     from systems.estimation.metrics import map_metrics
     from systems.estimation.planner import ProbePlanner
 
     roi = RegionOfInterest.rectangle(0, 0.04, 0, 0.03)
-    planner = ProbePlanner(roi, strategy="lse", grid_n=60, seed=seed)
+    gp = StiffnessGP(output=output)
+    planner = ProbePlanner(roi, strategy="lse", gp=gp, grid_n=60, seed=seed)
     truth = _two_features(planner.candidates)
     rng = np.random.default_rng(seed)
     iou = []
@@ -184,7 +187,8 @@ def test_level_set_finds_an_analytic_stiff_region(seed):
         planner.mark_tried(xy, 1e-3)
         if k >= 19:
             iou.append(map_metrics(planner.gp.predict_grid(), truth).iou)
-    # Measured on seeds 0-4: IoU 0.8 after 22-28 strategy probes (EI 29-47).
+    # Measured on seeds 0-4 (on stiffness): IoU 0.8 after 22-28 strategy
+    # probes (EI 29-47).
     assert max(iou) >= 0.8
 
 
@@ -202,27 +206,6 @@ def test_level_set_on_a_log_gp_states_its_threshold_in_n_per_m():
     mean, std = np.log([600.0, 100.0, 200.0]), np.array([0.1, 0.1, 0.1])
     assert lse.classify(mean, std, h, eps).tolist() == [1, -1, 0]
     assert lse.propose(mean, std, np.zeros((3, 2)), mean, 0, None, log) == 2
-
-
-@pytest.mark.parametrize("seed", range(3))
-def test_level_set_on_a_log_gp_finds_the_analytic_stiff_region(seed):
-    from systems.estimation.gp import StiffnessGP
-    from systems.estimation.metrics import map_metrics
-    from systems.estimation.planner import ProbePlanner
-
-    roi = RegionOfInterest.rectangle(0, 0.04, 0, 0.03)
-    gp = StiffnessGP(output="log")
-    planner = ProbePlanner(roi, strategy="lse", gp=gp, grid_n=60, seed=seed)
-    truth = _two_features(planner.candidates)
-    rng = np.random.default_rng(seed)
-    iou = []
-    for k in range(19 + 40):
-        xy = planner.next_target()
-        planner.observe(xy, _two_features(xy[None])[0] * (1 + 0.05 * rng.normal()))
-        planner.mark_tried(xy, 1e-3)
-        if k >= 19:
-            iou.append(map_metrics(planner.gp.predict_grid(), truth).iou)
-    assert max(iou) >= 0.8
 
 
 def test_plug_in_ei_does_not_chase_an_outlier():
