@@ -130,7 +130,11 @@ def test_the_rms_bound_is_the_quantile_of_the_pose_errors_distribution():
     |v|^2, s^2 chi^2(3)), and a mixture of two minima."""
     from scipy.stats import chi2
 
-    from systems.estimation.point_to_plane import _rms_displacement, rms_quantile
+    from systems.estimation.point_to_plane import (
+        _displacement_metric,
+        _rms_displacement,
+        rms_quantile,
+    )
 
     s = 0.3e-3
     covariance = np.diag([0, 0, 0, s**2, s**2, s**2])
@@ -138,9 +142,16 @@ def test_the_rms_bound_is_the_quantile_of_the_pose_errors_distribution():
     for q in (0.5, 0.9, 0.99):
         expected = s * np.sqrt(chi2.ppf(q, 3))
         assert rms_quantile(covariance, d, q) == pytest.approx(expected, rel=0.02)
-    # With rotations: the mean of the squared RMS is the floor's square.
-    covariance = np.diag([1e-4, 2e-4, 4e-4, s**2, 2 * s**2, s**2])
+    # With rotations: the mean of the squared RMS is the floor's square,
+    # trace(M covariance), M the displacement metric (a point at a time).
+    rng = np.random.default_rng(1)
+    B = rng.normal(size=(6, 6)) * np.r_[1e-2, 1e-2, 2e-2, s, s, s][:, None]
+    covariance = B @ B.T
     floor = _rms_displacement(covariance, d)
+    M = _displacement_metric(d)
+    assert np.trace(M @ covariance) == pytest.approx(floor**2, rel=1e-12)
+    A = [np.hstack([-np.cross(np.eye(3), p), np.eye(3)]) for p in d]  # [-[p]x, I]
+    np.testing.assert_allclose(M, np.mean([a.T @ a for a in A], axis=0), atol=1e-15)
     assert rms_quantile(covariance, d, 0.5) < floor < rms_quantile(covariance, d, 0.9)
     # Two minima, equally likely, 2 mm apart: the 90 % bound is the far one's.
     tiny = np.diag([0, 0, 0, 1e-12, 1e-12, 1e-12])

@@ -622,7 +622,7 @@ def _rms_displacement(covariance, d):
     return float(np.sqrt(max(np.mean(variance), 0.0)))
 
 
-def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=20000):
+def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=8000):
     """The q-quantile of the registration RMS over points d (from the centre), m.
 
     A pose error delta ~ N(0, covariance) moves the points by A_p delta
@@ -633,11 +633,7 @@ def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=20000
     ``_minima`` (the chosen one at distance 0), picked with its weight:
     RMS^2 = d_k^2 + delta^T M delta.
     """
-    d = np.asarray(d, dtype=float).reshape(-1, 3)
-    A = np.zeros((len(d), 3, 6))
-    A[:, :, :3] = -np.array([_skew(p) for p in d]).reshape(-1, 3, 3)
-    A[:, :, 3:] = np.eye(3)
-    M = np.einsum("pki,pkj->ij", A, A) / max(len(d), 1)
+    M = _displacement_metric(d)
     value, vector = np.linalg.eigh(0.5 * (covariance + covariance.T))
     L = vector * np.sqrt(np.clip(value, 0.0, None))
     rng = np.random.default_rng(0)
@@ -648,6 +644,20 @@ def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=20000
         k = rng.choice(len(w), size=draws, p=w / w.sum())
         squared = squared + np.asarray(distances, dtype=float)[k] ** 2
     return float(np.sqrt(np.quantile(squared, q)))
+
+
+def _displacement_metric(d):
+    """M = mean over points of A_p^T A_p, A_p = [-[d_p]x, I]: the squared RMS
+    displacement of points d (from the centre) under a pose error delta is
+    delta^T M delta. In closed form, with m the mean of d:
+    [[mean(|d|^2) I - mean(d d^T), [m]x], [-[m]x, I]]."""
+    d = np.asarray(d, dtype=float).reshape(-1, 3)
+    m = d.mean(axis=0) if len(d) else np.zeros(3)
+    M = np.eye(6)
+    M[:3, :3] = np.mean(np.sum(d**2, axis=1)) * np.eye(3) - d.T @ d / max(len(d), 1)
+    M[:3, 3:] = _skew(m)
+    M[3:, :3] = -_skew(m)
+    return M
 
 
 def _mixture_rms(weights, distances):
