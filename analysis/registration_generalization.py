@@ -29,8 +29,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from systems.estimation.point_to_plane import TrustLimits
-
 SCENARIOS_FILE = os.path.join(os.path.dirname(__file__), "scenarios", "generalization.yaml")
 NOISES = {"none": (0.0, 0.0), "paper": (0.3e-3, 0.1)}
 DEVIATIONS_MM = (0.0, 0.3, 1.0)
@@ -227,6 +225,8 @@ def summarize(rows):
             (r["organ"], r["noise"], r["registration"], r["cad_deviation_mm"]) for r in rows
         )
     )
+    from systems.estimation.point_to_plane import TrustLimits
+
     limit = TrustLimits().max_rms_m * 1e3
     lines = [
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "

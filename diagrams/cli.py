@@ -514,15 +514,19 @@ def _replay_figures(out, result):
 
 def cmd_scenarios(args):
     """List the scenarios of the package, or of a scenario file."""
-    from models.scenarios import SCENARIOS_FILE, load_scenario, scenario_specs
+    from models.scenarios import (
+        SCENARIOS_FILE,
+        load_scenario,
+        scenario_specs,
+        split_scenario_spec,
+    )
 
     filename = args.file or SCENARIOS_FILE
     # FILE.yaml:NAME, the form palpate run takes: that one scenario (its
-    # reader names a wrong NAME).
-    path, _, only = filename.partition(".yaml:")
-    if only:
-        filename = path + ".yaml"
-        specs = [(only, args.file)]
+    # reader names a wrong NAME). A bare name is left to the file reader.
+    path, only = split_scenario_spec(filename)
+    if only is not None and only != filename:
+        filename, specs = path, [(only, args.file)]
     else:
         specs = scenario_specs(filename)
     for name, spec in specs:

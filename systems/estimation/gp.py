@@ -103,6 +103,16 @@ class StiffnessGP:
         """The GP's own values to stiffness, N/m."""
         return np.exp(v) if self.output == "log" else np.asarray(v, dtype=float)
 
+    def _latent_of(self, y):
+        """``to_latent`` of observations, checked: a log GP takes positive ones only."""
+        y = np.asarray(y, dtype=float)
+        if self.output == "log" and np.any(y <= 0):
+            raise ValueError(
+                f"stiffness {y[y <= 0].flat[0]} N/m is not positive: a log GP cannot take it "
+                "(drop the probe, or use output='stiffness')"
+            )
+        return self.to_latent(y)
+
     def _to_stiffness(self, mean, std=None):
         """Latent mean (and std) to N/m: exp(mu), exp(mu) sigma for the log."""
         if self.output != "log":
@@ -127,12 +137,7 @@ class StiffnessGP:
         self : StiffnessGP
         """
         X, y = self._validate(X, y)
-        if self.output == "log" and np.any(y <= 0):
-            raise ValueError(
-                f"stiffness {y[y <= 0][0]} N/m is not positive: a log GP cannot take it "
-                "(drop the probe, or use output='stiffness')"
-            )
-        return self._fit_latent(X, self.to_latent(y))
+        return self._fit_latent(X, self._latent_of(y))
 
     def _fit_latent(self, X, y):
         """``fit`` on observations already in the GP's own values."""
@@ -192,9 +197,7 @@ class StiffnessGP:
             raise ValueError(f"x has {x.size} coordinates but the GP was fitted on {self._d}")
         if not (np.all(np.isfinite(x)) and np.isfinite(y)):
             raise ValueError(f"observation ({x}, {y}) is not finite: drop it first")
-        if self.output == "log" and not y > 0:
-            raise ValueError(f"stiffness {y} N/m is not positive: a log GP cannot take it")
-        y = float(self.to_latent(y))
+        y = float(self._latent_of(y))
         n = self._n
         if n == self._L.shape[0]:
             self._grow(2 * n)

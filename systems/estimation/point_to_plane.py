@@ -336,7 +336,7 @@ class PoseUncertainty:
             when none is stated). The covariance holds both parts; the
             floor above is the touches' noise alone.
         ambiguity_rms_m: How far the multi-start's other minima that fit
-            about as well lie from the chosen one (``ambiguity``), m: what
+            about as well lie from the chosen one (``_minima``), m: what
             the covariance at one minimum cannot show.
         rms_bound_m: The registration RMS over the probed points that the
             uncertainty predicts is not exceeded with probability
@@ -492,7 +492,7 @@ def pose_uncertainty(
             with K its covariance between the touches (the sandwich form of
             a fit whose errors correlate); None: the model taken as exact.
         solutions: The multi-start's minima [(T, beta)], the chosen one
-            first (``register_touches``), for ``ambiguity``; None: not
+            first (``register_touches``), for ``_minima``; None: not
             counted.
     """
     limits = (limits or TrustLimits()).validate()
@@ -546,9 +546,8 @@ def pose_uncertainty(
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     # The noise's part at no less than min_sigma_m, the CAD error's as stated.
     inflate = max(limits.min_sigma_m / sigma, 1.0) ** 2 if sigma > 0 else 1.0
-    noise_part = full[:6, :6] * inflate
     bound = rms_quantile(
-        covariance - full[:6, :6] + noise_part, P - center, limits.confidence, *minima
+        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima
     )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -664,14 +663,6 @@ def _mixture_rms(weights, distances):
     """The RMS of the minima's mixture, sqrt(sum_k w_k d_k^2), m."""
     w = np.asarray(weights, dtype=float)
     return float(np.sqrt(np.sum(w / w.sum() * np.square(distances))))
-
-
-def ambiguity(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
-    """How far from the chosen pose the other local minima that fit about as
-    well lie: the RMS over ``points`` of sum_k w_k d_k^2, m (``_minima``)."""
-    return _mixture_rms(
-        *_minima(surface, A, solutions, best, points, sigma, z, bias_prior_m, same_m)
-    )
 
 
 def _minima(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
@@ -1036,7 +1027,7 @@ def register_touches(
         "z": z,
         "admissible": bool(admissible[k]),
         # Every seed's solution before the polish, the chosen one first, for
-        # how far apart the fits that fit about as well lie (``ambiguity``):
+        # how far apart the fits that fit about as well lie (``_minima``):
         # (T, beta) where admissible.
         "solutions": [(results[k][0], results[k][4])]
         + [

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
 from systems.estimation.acquisition import make_strategy
-from systems.estimation.constants import GP_MODELS, gp_model
+from systems.estimation.constants import gp_model
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.loop import EstimatorConfig, PalpationLoop
 from systems.estimation.metrics import map_metrics, recall_curve_auc, stiff_threshold
@@ -202,7 +202,6 @@ def replay(
     log_path=None,
     progress=None,
     gp_hyperparameters="fixed",
-    gp_output="stiffness",
 ):
     """Replay BO-guided probing on a recorded dataset.
 
@@ -219,11 +218,9 @@ def replay(
         log_path: If given, the probe log written as the replay goes (each
             record's ``note`` names the slot it replays).
         progress: Called with each step's dict as it is made.
-        gp_hyperparameters: "fixed" (the paper's) or "ml" (maximum
-            likelihood on ``EstimatorConfig``'s schedule); or a GP model's
-            name (``constants.GP_MODELS``: "log", "log_ml"), which sets
-            ``gp_output`` too.
-        gp_output: What the GP models: "stiffness" (the paper) or "log".
+        gp_hyperparameters: The GP model (``constants.GP_MODELS``): "fixed"
+            (the paper's), "ml" (maximum likelihood on ``EstimatorConfig``'s
+            schedule), "log" or "log_ml" (the same on log stiffness).
 
     Returns:
         ReplayResult.
@@ -255,9 +252,7 @@ def replay(
     if isinstance(strategy, str):
         kwargs = {"budget": n_probes} if strategy == "grid" else {}
         strategy = make_strategy(strategy, **kwargs)
-    if gp_hyperparameters in GP_MODELS:
-        gp_hyperparameters, output = gp_model(gp_hyperparameters)
-        gp_output = output if output != "stiffness" else gp_output
+    gp_hyperparameters, gp_output = gp_model(gp_hyperparameters)
     config = EstimatorConfig(
         strategy=strategy.name,
         grid_n=grid_n,
