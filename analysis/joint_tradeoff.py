@@ -60,7 +60,7 @@ def run(fraction, seed, n_probes):
     probe_where_aimed(loop, surface, PAPER_X_CR, n_probes, artery_stiffness, rng, PAPER_NOISE)
     hits, _, hit = surface_below(surface, PAPER_X_CR, roi.grid(n=20))
     common = transform_points(invert(PAPER_X_CR), hits[hit])
-    rms = registration_rms(loop.registration.transform, PAPER_X_CR, common)
+    rms = registration_rms(loop.final_registration()[0].transform, PAPER_X_CR, common)
     grid = loop.planner.candidates
     on, _, over = surface_below(surface, PAPER_X_CR, grid)
     iou = map_metrics(loop.stiffness_map()[0][over], artery_stiffness(on[over])).iou

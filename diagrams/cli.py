@@ -283,10 +283,10 @@ def cmd_demo(args):
             loop, surface, X_CR, args.probes, artery_stiffness, rng, noise, on_record=log.write
         )
     t_probe = time.perf_counter() - t0
-    result = loop.registration
+    result, error = loop.final_registration()
     if result is None:
         raise RegistrationError(
-            loop.registration_error
+            error
             or f"{args.probes} probes: the registration starts at the "
             f"{loop.config.register_from}th usable probe; raise --probes"
         )

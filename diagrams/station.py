@@ -318,7 +318,8 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
 
     Returns:
         (records, the estimator's final estimate dict (None without an
-        estimator), simulator).
+        estimator; its registration from ``PalpationLoop.final_registration``,
+        the running one as ``tracked_registration``), simulator).
     """
     if on_record is None:
         station.logger.on_record = None
@@ -354,9 +355,15 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
         records = station.logger.records(context)
     estimate = None
     if station.estimator is not None:
-        estimate = station.diagram.GetOutputPort("estimator.estimate").Eval(
-            simulator.get_context()
+        estimate = dict(
+            station.diagram.GetOutputPort("estimator.estimate").Eval(simulator.get_context())
         )
+        # The session's answer: the full multi-start on every record (the
+        # running estimate may only be tracked), as the summary reports it.
+        estimate["tracked_registration"] = estimate["registration"]
+        estimate["registration"], estimate["registration_error"] = estimate[
+            "loop"
+        ].final_registration()
     return records, estimate, simulator
 
 

@@ -81,3 +81,34 @@ def test_the_pose_gain_comes_with_the_registration_and_is_zero_off_the_organ(pha
     inside = roi.grid(n=8)
     g = gain(np.vstack([inside, [[1.0, 1.0]]]))
     assert np.all(g[:-1] >= 0) and g[:-1].max() > 0 and g[-1] == 0
+
+
+def test_the_session_answer_is_a_full_multi_start_not_the_tracked_pose(phantom):
+    from systems.estimation.loop import distinct, is_usable
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.pose import rotation_z
+    from systems.estimation.registration import register, rotation_about_point
+
+    config = EstimatorConfig(register_from=10, reregister_every=20)
+    loop = PalpationLoop(roi_over_apex(PAPER_X_CR), surface=phantom, config=config, seed=2)
+    for _ in run(loop, phantom, 25, noise=False):
+        pass
+    # Probe 25 was tracked (one refinement); put the tracked pose in a wrong
+    # basin, as a session's can be, and see the answer leave it.
+    usable = distinct([r for r in loop.records if is_usable(r)])
+    points = np.vstack([r.positions for r in usable])
+    wrong = PAPER_X_CR @ rotation_about_point(rotation_z(np.radians(45)), points.mean(axis=0))
+    wrong[:3, 3] += [10e-3, 0.0, 0.0]
+    loop.registration = register(
+        phantom, usable, initial_guesses=[wrong], max_misalignment_deg=None, max_misalignment_m=None
+    )
+    assert registration_rms(loop.registration.transform, PAPER_X_CR, points) > 1e-3
+    tracked = loop.registration
+    final, error = loop.final_registration()
+    assert error is None and loop.registration is tracked  # the loop is left as it is
+    assert len(final.seed_rms) > 15  # every seed of the multi-start was tried
+    assert registration_rms(final.transform, PAPER_X_CR, points) < 0.3e-3
+    # After a full multi-start there is nothing to redo: the same object.
+    for _ in run(loop, phantom, 5, noise=False):
+        pass
+    assert loop.final_registration()[0] is loop.registration

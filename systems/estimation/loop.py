@@ -240,6 +240,8 @@ class PalpationLoop:
         self.fits = []
         self.registration = None
         self.registration_error = None
+        # Whether the last registration was a full multi-start.
+        self._full = True
         self.desired = []
         self.gp_samples = []
 
@@ -364,17 +366,22 @@ class PalpationLoop:
             return
         previous = self.registration
         full = previous is None or (n - c.register_from) % c.reregister_every == 0
-        if full:
-            # The multi-start: the paper's guess (the identity) and, once
-            # there is an estimate, the default seeds around it instead.
-            seeds = None
-            if previous is not None:
-                points = np.vstack([r.positions for r in usable])
-                seeds = [np.eye(4), *default_initial_guesses(previous.transform, points)]
-        else:
-            seeds = [previous.transform]
+        seeds = self._full_seeds(usable) if full else [previous.transform]
+        self.registration, self.registration_error = self._try_register(usable, seeds)
+        self._full = full
+
+    def _full_seeds(self, usable):
+        # The multi-start: the paper's guess (the identity) and, once there
+        # is an estimate, the default seeds around it instead.
+        if self.registration is None:
+            return None
+        points = np.vstack([r.positions for r in usable])
+        return [np.eye(4), *default_initial_guesses(self.registration.transform, points)]
+
+    def _try_register(self, usable, seeds):
+        c = self.config
         try:
-            self.registration = register(
+            result = register(
                 self.surface,
                 usable,
                 method=c.registration,
@@ -382,9 +389,29 @@ class PalpationLoop:
                 deformation=c.deformation,
                 cad_error=c.cad_error(),
             )
-            self.registration_error = None
+            return result, None
         except RegistrationError as err:
-            self.registration_error = str(err)
+            return self.registration, str(err)
+
+    def final_registration(self):
+        """The session's registration on all its records, from the full multi-start.
+
+        Between full multi-starts the loop only tracks its estimate (one
+        refinement from the last pose), and a tracked pose neither leaves a
+        wrong basin nor knows the other minima its uncertainty counts. A
+        session's answer is therefore a full multi-start on every usable
+        record (seeded about the running estimate), unless the last
+        registration already was one. The loop itself is left as it is.
+
+        Returns:
+            (RegistrationResult or None, its error message or None): the
+            running ones when there is nothing to register.
+        """
+        usable = distinct([r for r in self.records if is_usable(r)])
+        if self.surface is None or self._full or len(usable) < self.config.register_from:
+            return self.registration, self.registration_error
+        result, error = self._try_register(usable, self._full_seeds(usable))
+        return result, error
 
     def stiffness_map(self):
         """Posterior mean and std on the candidate grid, N/m."""
