@@ -99,9 +99,8 @@ def test_the_session_answer_is_a_full_multi_start_not_the_tracked_pose(phantom):
     points = np.vstack([r.positions for r in usable])
     wrong = PAPER_X_CR @ rotation_about_point(rotation_z(np.radians(45)), points.mean(axis=0))
     wrong[:3, 3] += [10e-3, 0.0, 0.0]
-    loop.registration = register(
-        phantom, usable, initial_guesses=[wrong], max_misalignment_deg=None, max_misalignment_m=None
-    )
+    free = dict(max_misalignment_deg=None, max_misalignment_m=None)
+    loop.registration = register(phantom, usable, initial_guesses=[wrong], **free)
     assert registration_rms(loop.registration.transform, PAPER_X_CR, points) > 1e-3
     tracked = loop.registration
     final, error = loop.final_registration()

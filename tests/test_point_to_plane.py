@@ -453,3 +453,46 @@ def test_the_refinement_settles_in_a_weakly_observed_valley():
     P = points(records)
     assert registration_rms(results[0][0], results[1][0], P) < 2e-5
     assert registration_rms(results[1][0], results[2][0], P) < 1e-9
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_a_stated_cad_error_chooses_the_minimum_by_its_own_cost(seed):
+    """On a barely observed top (15 mm curvature radius) a 0.1 mm RMS CAD
+    error moves the ordinary fit's minimum millimetres, and the generalized
+    fit polished from there stayed in that basin (seed 3: 6.2 mm off, 0.1 mm
+    when each minimum is polished). The search must find a generalized
+    minimum at least as low as the one about the true pose."""
+    from scipy.linalg import solve_triangular
+
+    from models.cad import CadConfig, cad_model
+    from models.organs import ellipsoid_top
+    from systems.estimation.point_to_plane import point_to_plane_residuals
+
+    mesh = ellipsoid_top(0.015, 0.025)
+    X_CR = np.eye(4)
+    targets = paper_targets(roi_over_apex(X_CR, 0.01), 60, seed)
+    rng = np.random.default_rng(seed)
+    records = [
+        r
+        for r in simulate_probes(SurfaceModel(mesh), X_CR, targets, 500.0, rng=rng)
+        if r.status == "ok"
+    ]
+    cad = cad_model(mesh, CadConfig(deviation_m=0.3e-3), seed)
+    d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
+    stated = CadError(float(np.sqrt(np.mean(d**2))))
+    surface = SurfaceModel(cad)
+    result = register(surface, records, cad_error=stated, noise_m=0.02e-3)
+    A = np.array([s.contact_point for s in result.sets])
+    C = (0.02e-3) ** 2 * np.eye(len(A)) + stated.covariance(A)
+    L = np.linalg.cholesky(C)
+
+    def cost(T):
+        e = solve_triangular(L, point_to_plane_residuals(surface, A, T)[2], lower=True)
+        return float(e @ e)
+
+    about_truth = refine_point_to_plane(surface, A, X_CR, robust=False, covariance=C)[0]
+    assert cost(result.transform) <= cost(about_truth) + 1.0
+    # What the minima say of the pose is in its uncertainty: a pose several
+    # millimetres off is never vouched for.
+    rms = registration_rms(result.transform, X_CR, points(records))
+    assert result.uncertainty.trusted is False or rms < 1e-3

@@ -540,7 +540,16 @@ def pose_uncertainty(
     if solutions:
         bias = z if with_bias else None
         minima = _minima(
-            surface, A, solutions[1:], solutions[0], P_R, sigma, bias, bias_prior_m, floor
+            surface,
+            A,
+            solutions[1:],
+            solutions[0],
+            P_R,
+            sigma,
+            bias,
+            bias_prior_m,
+            np.hypot(floor, cad_floor),
+            covariance=C if stated else None,
         )
     spread = _mixture_rms(*minima)
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
@@ -665,7 +674,18 @@ def _mixture_rms(weights, distances):
     return float(np.sqrt(np.sum(w / w.sum() * np.square(distances))))
 
 
-def _minima(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=None, same_m=0.0):
+def _minima(
+    surface,
+    A,
+    solutions,
+    best,
+    points,
+    sigma,
+    z=None,
+    bias_prior_m=None,
+    same_m=0.0,
+    covariance=None,
+):
     """The distinct minima of the multi-start and how well each fits:
     (weights w_k, distances d_k), the chosen one first (w 1, d 0).
 
@@ -688,12 +708,19 @@ def _minima(surface, A, solutions, best, points, sigma, z=None, bias_prior_m=Non
         same_m: Minima closer than this (RMS over the points) are one, m
             (``pose_uncertainty``: the floor; a minimum nearer adds less
             than the floor itself).
+        covariance: (k, k) the residuals' covariance under a stated CAD
+            error, m^2 (the chi^2 then generalized: e^T C^-1 e); None:
+            sigma^2 I.
     """
     zz = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
     lam = 1.0 / bias_prior_m**2 if (z is not None and bias_prior_m) else 0.0
+    L = None if covariance is None else np.linalg.cholesky(covariance)
 
     def chi2(T, b):
         e = point_to_plane_residuals(surface, A, T)[2] - b * zz
+        if L is not None:
+            e = solve_triangular(L, e, lower=True)
+            return float(e @ e) + lam * b**2
         return float(np.sum(e**2)) / sigma**2 + lam * b**2
 
     base = chi2(*best)
@@ -993,23 +1020,32 @@ def register_touches(
     T, r, it, ok, beta = results[k]
     s = _robust_scale(r, 1e-5)
     inliers = np.abs(r) <= max(outlier_sigmas * s, min_outlier_m)
+    # Every seed's solution before the polish, the chosen one first, for how
+    # far apart the fits that fit about as well lie (``_minima``): (T, beta)
+    # where admissible.
+    solutions = [(results[k][0], results[k][4])] + [
+        (T_, b_)
+        for i, ((T_, _, _, _, b_), ok_) in enumerate(zip(results, admissible, strict=True))
+        if ok_ and i != k
+    ]
     if inliers.sum() >= 6:
-        covariance = None
+        polish = {
+            "scale": s,
+            "max_iterations": max_iterations,
+            "robust": False,
+            "z": None if z is None else z[inliers],
+            "bias_prior_m": bias_prior_m,
+        }
         if cad_error is not None and cad_error.rms_m > 0:
             sigma = s if noise_m is None else float(noise_m)
             covariance = sigma**2 * np.eye(int(inliers.sum())) + cad_error.covariance(A[inliers])
-        T, _, it2, ok, beta = refine_point_to_plane(
-            surface,
-            A[inliers],
-            T,
-            scale=s,
-            max_iterations=max_iterations,
-            robust=False,
-            z=None if z is None else z[inliers],
-            beta=beta,
-            bias_prior_m=bias_prior_m,
-            covariance=covariance,
-        )
+            T, beta, it2, ok, solutions = _gls_multi_start(
+                surface, A[inliers], solutions, covariance, polish, bound, restarts
+            )
+        else:
+            T, _, it2, ok, beta = refine_point_to_plane(
+                surface, A[inliers], T, beta=beta, **polish
+            )
         it += it2
         r = point_to_plane_residuals(surface, A, T)[2] - (0.0 if z is None else beta * z)
     else:
@@ -1026,13 +1062,65 @@ def register_touches(
         "beta": beta if z is not None else 0.0,
         "z": z,
         "admissible": bool(admissible[k]),
-        # Every seed's solution before the polish, the chosen one first, for
-        # how far apart the fits that fit about as well lie (``_minima``):
-        # (T, beta) where admissible.
-        "solutions": [(results[k][0], results[k][4])]
-        + [
-            (T_, b_)
-            for i, ((T_, _, _, _, b_), ok_) in enumerate(zip(results, admissible, strict=True))
-            if ok_ and i != k
-        ],
+        "solutions": solutions,
     }
+
+
+def _gls_multi_start(surface, A, solutions, covariance, polish, bound, restarts):
+    """The generalized least-squares polish, from every minimum of the robust
+    multi-start, chosen by its own cost.
+
+    A stated CAD error changes which minimum fits best, not only where a
+    minimum lies: on a barely observed organ the ordinary fit's minimum is
+    a pose that reads part of the model's smooth error as motion, and the
+    generalized fit polished from there stays in that basin (a 15 mm
+    curvature radius, noise-free, 0.1 mm RMS error: 3 mm off when polished
+    from the ordinary fit's minimum, 0.1-0.4 mm when from the true pose).
+    So each of the robust minima is polished, the lowest generalized cost
+    chosen (within ``bound``), and local restarts made about it as in the
+    robust search.
+
+    Args:
+        A: (k, 3) the inlier touches, R, m.
+        solutions: [(T, beta)] the robust minima, the robust choice first.
+        covariance: (k, k) the residuals' covariance, m^2.
+        polish: ``refine_point_to_plane``'s other arguments (z, the prior).
+
+    Returns:
+        (T, beta, iterations, converged, solutions): the chosen minimum
+        and every polished one within the bound, the chosen first
+        ([(T, beta)], for ``_minima``).
+    """
+    L = np.linalg.cholesky(covariance)
+    zz = np.zeros(len(A)) if polish["z"] is None else polish["z"]
+    prior = polish["bias_prior_m"]
+    lam = 1.0 / prior**2 if (polish["z"] is not None and prior) else 0.0
+
+    def polished(T0, beta0):
+        T, _, it, ok, beta = refine_point_to_plane(
+            surface, A, np.asarray(T0, float), beta=beta0, covariance=covariance, **polish
+        )
+        r = point_to_plane_residuals(surface, A, T)[2] - beta * zz
+        e = solve_triangular(L, r, lower=True)
+        cost = float(e @ e) + lam * beta**2
+        if bound is not None and not bound.admits(T, A):
+            cost = np.inf
+        return T, beta, it, ok, cost
+
+    found = [polished(T0, b0) for T0, b0 in solutions]
+    costs = [f[4] for f in found]
+    k = int(np.argmin(costs))
+    for _ in range(restarts):
+        T0, b0 = found[k][0], found[k][1]
+        local = default_initial_guesses(T0, A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M)
+        found += [polished(T_, b0) for T_ in local[1:]]
+        costs = [f[4] for f in found]
+        previous, k = k, int(np.argmin(costs))
+        if k == previous:
+            break
+    if not np.isfinite(costs[k]):
+        k = 0  # none within the bound: the robust choice, polished
+    T, beta, _, ok, _ = found[k]
+    iterations = sum(f[2] for f in found)
+    ordered = [found[k]] + [f for i, f in enumerate(found) if i != k and np.isfinite(f[4])]
+    return T, beta, iterations, ok, [(f[0], f[1]) for f in ordered]
