@@ -432,7 +432,7 @@ def _replay_summary(args, dataset, result, t_load):
         "dataset": dataset.name,
         "source": dataset.source,
         "strategy": result.strategy,
-        "gp_hyperparameters": args.gp,
+        "gp": result.gp,
         "seed": args.seed,
         "initial": args.initial,
         "probes": args.probes,
@@ -574,6 +574,7 @@ def cmd_run(args):
             meshcat_html=args.meshcat_html,
             deformation=args.deformation,
             registration=args.registration,
+            gp_hyperparameters=args.gp,
             meshcat_host=args.meshcat_host,
             overwrite=args.overwrite,
         ),
@@ -600,6 +601,17 @@ def _run_and_print(args, session):
     return 0
 
 
+def _add_gp(parser, default):
+    parser.add_argument(
+        "--gp",
+        default=None,
+        choices=list(GP_MODELS),
+        help="the GP: the paper's fixed hyperparameters on the stiffness (fixed), maximum "
+        "likelihood refitted every 10 observations (ml), or either on log stiffness (log, "
+        f"log_ml); default: {default}",
+    )
+
+
 # palpate run's settings that a resumed session takes from its session.json.
 _SESSION_FLAGS = (
     "scenario",
@@ -609,6 +621,7 @@ _SESSION_FLAGS = (
     "--out",
     "--deformation",
     "--registration",
+    "--gp",
     "--overwrite",
 )
 
@@ -865,12 +878,10 @@ def make_parser():
         help="probes chosen by the strategy after the initial design",
     )
     _add_seed_and_overwrite(rep)
-    rep.add_argument(
-        "--gp",
-        default="fixed",
-        choices=list(GP_MODELS),
-        help="the GP: the paper's fixed hyperparameters (fixed), maximum likelihood "
-        "refitted every 10 observations (ml), or either on log stiffness (log, log_ml)",
+    _add_gp(
+        rep,
+        "the paper's fixed hyperparameters, on log stiffness for lse and on the "
+        "stiffness for every other strategy",
     )
     rep.add_argument(
         "--grid-n",
@@ -928,6 +939,11 @@ def make_parser():
         "--deformation",
         choices=DEFORMATIONS,
         help="the CMU's depth model (see palpate register; default: the scenario's, affine)",
+    )
+    _add_gp(
+        run,
+        "the scenario's estimator (the package's: fixed hyperparameters, on log "
+        "stiffness for lse and on the stiffness for every other strategy)",
     )
     run.add_argument(
         "--registration",

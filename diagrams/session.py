@@ -309,7 +309,7 @@ def run_session(
             # maximum-likelihood refit; the curve's maps use these).
             "gp": {
                 "hyperparameters": scenario.estimator.gp_hyperparameters,
-                "output": scenario.estimator.gp_output,
+                "output": gp.output,
                 "length_scale_mm": gp.length_scale / MM,
                 "sigma_f": gp.sigma_f,
                 "alpha": gp.alpha,

@@ -111,3 +111,21 @@ def test_the_session_answer_is_a_full_multi_start_not_the_tracked_pose(phantom):
     for _ in run(loop, phantom, 5, noise=False):
         pass
     assert loop.final_registration()[0] is loop.registration
+
+
+def test_what_the_gp_models_by_default_follows_the_strategy():
+    from systems.estimation.acquisition import make_strategy
+
+    roi = roi_over_apex(PAPER_X_CR)
+    # Level-set estimation on log stiffness (the strategy statistics); the
+    # paper's EI, and every other strategy, on the stiffness.
+    assert PalpationLoop(roi).planner.gp.output == "log"
+    assert PalpationLoop(roi, config=EstimatorConfig(strategy="ei")).planner.gp.output == (
+        "stiffness"
+    )
+    assert PalpationLoop(roi, strategy=make_strategy("ucb")).planner.gp.output == "stiffness"
+    # What a configuration states wins.
+    stated = EstimatorConfig(strategy="lse", gp_output="stiffness")
+    assert PalpationLoop(roi, config=stated).planner.gp.output == "stiffness"
+    assert stated.resolved_gp_output() == "stiffness"
+    assert EstimatorConfig(strategy="ei").resolved_gp_output("lse") == "log"

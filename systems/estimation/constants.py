@@ -16,6 +16,19 @@ GP_HYPERPARAMETERS = ("fixed", "ml")
 # stiffness (the paper) or its log.
 GP_OUTPUTS = ("stiffness", "log")
 
+# What the GP models when a configuration does not say
+# (``EstimatorConfig.gp_output`` None), by strategy: level-set estimation on
+# log stiffness (fewer probes to the stiff region on all six targets of the
+# strategy statistics, analysis/paper/strategies_log/table.md), every other
+# strategy on the stiffness, as the paper's.
+STRATEGY_GP_OUTPUT = {"lse": "log"}
+
+
+def default_gp_output(strategy):
+    """What the GP models for ``strategy`` (a name) when nothing says."""
+    return STRATEGY_GP_OUTPUT.get(strategy, "stiffness")
+
+
 # The GP as the command line and the sweep files name it (``--gp``, a
 # sweep's ``gp:``): its hyperparameters and what it models in one name.
 GP_MODELS = {
@@ -62,3 +75,8 @@ TOUCH_BIAS_MIN_SPREAD = 0.2
 # (seen in session, 167 deg from the identity, 33.7 mm off, residual 0.10 mm).
 DEFAULT_MAX_MISALIGNMENT_DEG = 45.0
 DEFAULT_MAX_MISALIGNMENT_M = 0.03
+
+
+def gp_model_name(hyperparameters, output):
+    """The ``GP_MODELS`` name of (gp_hyperparameters, gp_output)."""
+    return {v: k for k, v in GP_MODELS.items()}[(hyperparameters, output)]

@@ -27,6 +27,7 @@ Frames: R the robot (tool) frame, where the map lives and probes are aimed;
 C the CAD frame; the registration estimates X_CR.
 """
 
+import typing
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,7 @@ from systems.estimation.constants import (
     GP_HYPERPARAMETERS,
     GP_OUTPUTS,
     STRATEGY_NAMES,
+    default_gp_output,
 )
 from systems.estimation.errors import check_wavelength_range
 from systems.estimation.gp import StiffnessGP
@@ -84,8 +86,10 @@ class EstimatorConfig:
     gp_hyperparameters: str = "fixed"
     gp_refit_from: int = 10
     gp_refit_every: int = 10
-    # What the GP models: the stiffness (the paper) or its log (gp.StiffnessGP).
-    gp_output: str = "stiffness"
+    # What the GP models: the stiffness (the paper) or its log (gp.StiffnessGP);
+    # None: the strategy's (constants.STRATEGY_GP_OUTPUT: log for lse, the
+    # stiffness for every other).
+    gp_output: typing.Optional[str] = None  # noqa: UP045 (Drake's YAML reads Optional)
     # The CMU's multi-start schedule: the first registration (all seeds)
     # once this many usable probes are in, again every reregister_every
     # usable probes after it; one refinement from the last estimate between.
@@ -137,7 +141,7 @@ class EstimatorConfig:
             f"{self.gp_hyperparameters!r} is not one of {', '.join(GP_HYPERPARAMETERS)}",
         )
         require(
-            self.gp_output in GP_OUTPUTS,
+            self.gp_output is None or self.gp_output in GP_OUTPUTS,
             "gp_output",
             f"{self.gp_output!r} is not one of {', '.join(GP_OUTPUTS)}",
         )
@@ -160,11 +164,23 @@ class EstimatorConfig:
         )
         return self
 
+    def resolved_gp_output(self, strategy=None):
+        """What the GP models: ``gp_output``, or the default of ``strategy``
+        (a name; None: this config's)."""
+        if self.gp_output is not None:
+            return self.gp_output
+        return default_gp_output(self.strategy if strategy is None else strategy)
+
     def cad_error(self):
         """The stated CAD error as a ``CadError``, or None (0: exact)."""
         if not self.cad_error_rms_m:
             return None
         return CadError(self.cad_error_rms_m, tuple(self.cad_error_wavelength_range_m))
+
+
+def _strategy_name(strategy):
+    """A strategy's name (a ``ProbingStrategy``'s, or the name itself; None: None)."""
+    return strategy if strategy is None or isinstance(strategy, str) else strategy.name
 
 
 def is_usable(record):
@@ -224,7 +240,7 @@ class PalpationLoop:
             length_scale=c.gp_length_scale_m,
             sigma_f=c.gp_sigma_f,
             alpha=c.gp_alpha,
-            output=c.gp_output,
+            output=c.resolved_gp_output(_strategy_name(strategy)),
         )
         self.planner = ProbePlanner(
             roi,

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 
 from systems.estimation.acquisition import make_strategy
-from systems.estimation.constants import gp_model
+from systems.estimation.constants import gp_model, gp_model_name
 from systems.estimation.domain import RegionOfInterest
 from systems.estimation.loop import EstimatorConfig, PalpationLoop
 from systems.estimation.metrics import map_metrics, recall_curve_auc, stiff_threshold
@@ -161,6 +161,7 @@ class ReplayResult:
         truth: The GroundTruth the maps were scored against.
         estimate, std: Final posterior mean and std on the truth's grid.
         wall_time_s: Time of the whole replay.
+        gp: The GP model it ran (``constants.GP_MODELS``' name).
     """
 
     dataset: str
@@ -173,6 +174,7 @@ class ReplayResult:
     std: np.ndarray
     wall_time_s: float = 0.0
     extra: dict = field(default_factory=dict)
+    gp: str = "fixed"
 
     def curve(self, key):
         """(probes after the initial design, metric) from the end of the design on."""
@@ -201,7 +203,7 @@ def replay(
     truth=None,
     log_path=None,
     progress=None,
-    gp_hyperparameters="fixed",
+    gp_hyperparameters=None,
 ):
     """Replay BO-guided probing on a recorded dataset.
 
@@ -220,7 +222,9 @@ def replay(
         progress: Called with each step's dict as it is made.
         gp_hyperparameters: The GP model (``constants.GP_MODELS``): "fixed"
             (the paper's), "ml" (maximum likelihood on ``EstimatorConfig``'s
-            schedule), "log" or "log_ml" (the same on log stiffness).
+            schedule), "log" or "log_ml" (the same on log stiffness); None:
+            the paper's fixed hyperparameters on what the strategy models
+            by default (``constants.STRATEGY_GP_OUTPUT``: log for lse).
 
     Returns:
         ReplayResult.
@@ -252,7 +256,9 @@ def replay(
     if isinstance(strategy, str):
         kwargs = {"budget": n_probes} if strategy == "grid" else {}
         strategy = make_strategy(strategy, **kwargs)
-    gp_hyperparameters, gp_output = gp_model(gp_hyperparameters)
+    gp_hyperparameters, gp_output = (
+        ("fixed", None) if gp_hyperparameters is None else gp_model(gp_hyperparameters)
+    )
     config = EstimatorConfig(
         strategy=strategy.name,
         grid_n=grid_n,
@@ -323,4 +329,5 @@ def replay(
         estimate=mean,
         std=std,
         wall_time_s=time.perf_counter() - t_start,
+        gp=gp_model_name(gp_hyperparameters, loop.planner.gp.output),
     )
