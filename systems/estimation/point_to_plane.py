@@ -37,6 +37,7 @@ Frames: points in the tool frame R, the surface in the CAD frame C; the
 estimate is X_CR.
 """
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -208,7 +209,7 @@ def gate_probes(records, gates=None):
                 )
             )
             continue
-        fit = fit_probe_stiffness(r.positions, r.forces, point, normal)
+        fit = _probe_fit(r.positions, r.forces, point, normal)
         if not fit.valid:
             rejected.append((r.probe_id, fit.reason))
             continue
@@ -218,6 +219,25 @@ def gate_probes(records, gates=None):
         touches.append(Touch(r.probe_id, point, normal, float(fit.slope_N_per_m), fit))
     touches = _gate_fits(touches, rejected, gates)
     return _gate_neighbours(touches, rejected, gates)
+
+
+# The line fits gate_probes has made, by their inputs' bytes: a session
+# registers its growing set of records after every probe, and refitting
+# every record each time was a quarter of its registrations' time.
+_FITS = OrderedDict()
+_FITS_MAX = 20000
+
+
+def _probe_fit(positions, forces, point, normal):
+    """``fit_probe_stiffness`` of one probe, remembered (a pure function of its inputs)."""
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (positions, forces, point, normal)]
+    key = b"|".join(a.tobytes() + repr(a.shape).encode() for a in arrays)
+    fit = _FITS.get(key)
+    if fit is None:
+        fit = _FITS[key] = fit_probe_stiffness(*arrays)
+        if len(_FITS) > _FITS_MAX:
+            _FITS.popitem(last=False)
+    return fit
 
 
 def _gate_fits(touches, rejected, gates):
