@@ -276,7 +276,8 @@ class QuasistaticProber(LeafSystem):
             if u_out > 10e-3:
                 return record("no_contact", "no zero-force contact along the normal", normal=n)
         u_touch = brentq(lambda u: f_n(u) - c.touch_force_N, 0.0, u_out, xtol=self._XTOL)
-        found = self._guarded_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_out)
+        u_free = self._free_from(f_n, u_touch, u_out)
+        found = self._guarded_touch(rng, f_n, float(self._f_bias @ n), u_touch, u_free)
         if found is None:
             return record("no_contact", NO_TOUCH_NOTE, normal=n)
         u_touch, n_approach = found
@@ -302,6 +303,23 @@ class QuasistaticProber(LeafSystem):
             forces.append(f_m)
         return record("ok", "", n, contact, positions, forces)
 
+    def _free_from(self, f_n, u_touch, u_out):
+        """A distance out along n from which the ball is off the tissue (f_n
+        exactly 0 there and on to ``u_out``), to a knot: the guarded
+        approach's force is then 0 without a contact query, as it is from
+        ``u_out`` on. Bisection between the touch threshold's point and
+        ``u_out``; ``u_out`` itself when the force there is not 0."""
+        if f_n(u_out) != 0.0:
+            return u_out
+        lo, hi = u_touch, u_out
+        while hi - lo > self._KNOT:
+            mid = 0.5 * (lo + hi)
+            if f_n(mid) != 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
     def _guarded_touch(self, rng, f_n, bias, u_touch, u_out):
         """The guarded re-approach, sample by sample (noisy or not).
 
@@ -312,6 +330,10 @@ class QuasistaticProber(LeafSystem):
         onset of the fit to all of the approach's samples
         (``systems.estimation.touch``). The true force between posed knots
         ``_KNOT`` apart is interpolated linearly.
+
+        Args:
+            u_out: From this distance out along n the ball is off the tissue
+                (``_free_from``): the force there is 0, not queried.
 
         Returns:
             (the onset's distance out along n from the 0.5 N contact, m; the
