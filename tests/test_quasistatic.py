@@ -133,3 +133,19 @@ def test_in_a_diagram_one_probe_per_event_with_the_target_read_each_time():
 def test_an_unset_safe_height_is_refused():
     with pytest.raises(ValueError, match="safe_height_m is not set"):
         QuasistaticProber(TiltedHalfSpace(), ProbingConfig(), R)
+
+
+def test_the_approach_off_the_tissue_is_not_queried_and_the_record_is_the_same(monkeypatch):
+    """Where the ball is off the tissue the force is 0 without a contact
+    query (``_free_from``): the same record to the bit, in fewer queries."""
+    cfg = config(force_noise_N=0.1, position_noise_m=0.3e-3)
+    fast = TiltedHalfSpace()
+    a = probe_once(fast, cfg, seed=3)
+    monkeypatch.setattr(QuasistaticProber, "_free_from", lambda self, f_n, u, u_out: u_out)
+    slow = TiltedHalfSpace()
+    b = probe_once(slow, cfg, seed=3)
+    assert a.status == b.status == "ok"
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.forces, b.forces)
+    np.testing.assert_array_equal(a.contact_point, b.contact_point)
+    assert fast.queries < slow.queries - 20  # 244 against 280 here
