@@ -528,7 +528,6 @@ def _resumable(out, arguments):
         SessionError: when the folder's session is not this one, its
             scenario file changed, or its log holds more than the budget.
     """
-    from diagrams.station import Checkpoint
     from systems.estimation.probe_log import read_probe_log
 
     stored = _read_session(out)
@@ -544,6 +543,10 @@ def _resumable(out, arguments):
                 "as it was (palpate run --resume reads its settings)"
             )
     log_path = os.path.join(out, "probes.csv")
+    path = os.path.join(out, CHECKPOINTS_FILE)
+    checkpoints = _read_checkpoints(path)
+    if os.path.exists(log_path):
+        _set_aside_torn_probe(log_path, checkpoints[-1] if checkpoints else None)
     records = read_probe_log(log_path) if os.path.exists(log_path) else []
     if len(records) > arguments["probes"]:
         raise SessionError(
@@ -551,20 +554,7 @@ def _resumable(out, arguments):
             f"{arguments['probes']}: give --probes {len(records)} or more"
         )
     checkpoint = None
-    path = os.path.join(out, CHECKPOINTS_FILE)
-    lines = []
-    if os.path.exists(path):
-        with open(path) as f:
-            lines = f.read().splitlines()
-    for i, line in enumerate(lines):
-        try:
-            entry = Checkpoint.from_dict(json.loads(line))
-        except (ValueError, KeyError, TypeError):
-            if i == len(lines) - 1:
-                break  # the line being written when the session was killed
-            raise SessionError(
-                f"{path}, line {i + 1}, is not a checkpoint: start a new run"
-            ) from None
+    for entry in checkpoints:
         if records and entry.probe_id == records[-1].probe_id:
             checkpoint = entry
     if records and checkpoint is None:
@@ -574,6 +564,64 @@ def _resumable(out, arguments):
             file=sys.stderr,
         )
     return records, checkpoint
+
+
+def _read_checkpoints(path):
+    """The checkpoints in ``path`` (a half-written last line left out)."""
+    from diagrams.station import Checkpoint
+
+    lines = []
+    if os.path.exists(path):
+        with open(path) as f:
+            lines = f.read().splitlines()
+    checkpoints = []
+    for i, line in enumerate(lines):
+        try:
+            checkpoints.append(Checkpoint.from_dict(json.loads(line)))
+        except (ValueError, KeyError, TypeError):
+            if i == len(lines) - 1:
+                break  # the line being written when the session was killed
+            raise SessionError(
+                f"{path}, line {i + 1}, is not a checkpoint: start a new run"
+            ) from None
+    return checkpoints
+
+
+def _set_aside_torn_probe(log_path, last):
+    """Cut off the probe a kill left half written at the end of ``log_path``.
+
+    The last checkpoint names the probe being logged and how many rows it
+    takes (``Checkpoint.rows``): when the log ends inside that probe's rows
+    (fewer rows, or a line without its end), those rows are moved to
+    ``probes.csv.torn`` beside it and the log is rewritten without them.
+    The probe is then probed again; nothing complete is dropped. Without a
+    row count (an older checkpoint) only a line without its end is cut.
+    """
+    with open(log_path, newline="") as f:
+        text = f.read()
+    lines = text.splitlines(keepends=True)
+    if not lines:
+        return
+    torn_line = not lines[-1].endswith(("\n", "\r"))
+    cut = len(lines) - 1 if torn_line else len(lines)
+    if last is not None and last.rows is not None:
+        prefix = f"{last.probe_id},"
+        first = next((i for i in range(1, cut) if lines[i].startswith(prefix)), None)
+        if first is not None and (torn_line or cut - first < last.rows):
+            cut = first
+        elif first is None and torn_line and lines[-1].startswith(prefix):
+            cut = len(lines) - 1
+    if cut == len(lines):
+        return
+    with open(log_path + ".torn", "a", newline="") as f:
+        f.write("".join(lines[cut:]) + ("" if lines[-1].endswith("\n") else "\n"))
+    write_text(log_path, "".join(lines[:cut]))
+    print(
+        f"warning: {log_path} ended inside a probe's rows (the session was killed while "
+        f"logging it): {len(lines) - cut} line(s) moved to {log_path}.torn; that probe is "
+        "probed again",
+        file=sys.stderr,
+    )
 
 
 def write_curve(path, curve, gp_samples):

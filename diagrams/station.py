@@ -285,18 +285,28 @@ class Checkpoint:
         noise_state: The quasistatic prober's noise generator state
             (``QuasistaticProber.GetNoiseState``), or None (the dynamic
             fidelity's sensors draw afresh).
+        rows: The rows its record takes in the probe log (a resumed
+            session's log whose last probe has fewer was cut off while it
+            was written); None: not recorded (an older checkpoint).
     """
 
     probe_id: int
     time_s: float
     noise_state: dict = None
+    rows: int = None
 
     def to_dict(self):
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data):
-        return cls(int(data["probe_id"]), float(data["time_s"]), data.get("noise_state"))
+        rows = data.get("rows")
+        return cls(
+            int(data["probe_id"]),
+            float(data["time_s"]),
+            data.get("noise_state"),
+            None if rows is None else int(rows),
+        )
 
 
 def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=None):
@@ -372,7 +382,7 @@ def _checkpoint(station, record):
     noise = None
     if station.fidelity == "quasistatic":
         noise = station.prober.GetNoiseState(station.prober.GetMyContextFromRoot(root))
-    return Checkpoint(record.probe_id, root.get_time(), noise)
+    return Checkpoint(record.probe_id, root.get_time(), noise, max(record.n_samples, 1))
 
 
 def _resume(station, context, records, checkpoint):

@@ -112,6 +112,32 @@ def test_a_kill_between_the_checkpoint_and_the_log_loses_nothing(uninterrupted, 
     assert resumed["resumed"]["after_probes"] == 12
 
 
+@pytest.mark.parametrize("torn", ["between rows", "inside a row"])
+def test_a_kill_inside_a_probes_rows_sets_them_aside_and_probes_it_again(
+    uninterrupted, tmp_path, torn, capsys
+):
+    reference, _ = uninterrupted
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    os.remove(out / "summary.json")
+    lines = (reference / "probes.csv").read_bytes().decode().splitlines(keepends=True)
+    rows_12 = [i for i, line in enumerate(lines) if line.startswith("12,")]
+    assert len(rows_12) > 5
+    kept = lines[: rows_12[0] + 4]
+    if torn == "inside a row":
+        kept.append(lines[rows_12[4]][:25])
+    (out / "probes.csv").write_bytes("".join(kept).encode())
+    checkpoints = (reference / CHECKPOINTS_FILE).read_text().splitlines()
+    (out / CHECKPOINTS_FILE).write_text("\n".join(checkpoints[:13]) + "\n")
+    resumed = _resume_as_uninterrupted(out, uninterrupted)
+    assert resumed["resumed"]["after_probes"] == 12
+    # What was cut off is kept beside the log, and the user is told.
+    set_aside = (out / "probes.csv.torn").read_text().splitlines()
+    assert len(set_aside) == (5 if torn == "inside a row" else 4)
+    assert all(line.startswith("12,") for line in set_aside)
+    assert "probes.csv.torn" in capsys.readouterr().err
+
+
 def test_a_finished_session_resumed_with_a_larger_budget_goes_on(uninterrupted, tmp_path):
     reference, _ = uninterrupted
     out = tmp_path / "run"
