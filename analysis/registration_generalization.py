@@ -77,6 +77,48 @@ def _cad_error_floor(scenario, mesh, cad):
     return registration_rms(T, X, points_R) * 1e3
 
 
+# The dense grid's white noise for its generalized fit, m: a regularizer of
+# the stated error's smooth covariance, small beside it.
+GLS_FLOOR_NOISE_M = 0.02e-3
+# ... and its grid, points a side (225 touches: twice a session's, and a
+# multi-start of generalized fits on them takes seconds, not the 625's tens).
+GLS_FLOOR_GRID_N = 15
+
+
+def _gls_floor(scenario, mesh, cad, stated):
+    """The best a stated CAD error allows, mm: the same noise-free grid of
+    the true surface as ``_cad_error_floor``, registered as the robust
+    method registers touches with the error stated (generalized least
+    squares, every minimum of a multi-start about the true pose polished
+    and the lowest chosen), against the true pose. Touches this dense and
+    exact leave only the model's error: a session's probes can be expected
+    to do no better."""
+    from models.features import top_surface
+    from models.scenarios import X_CR, X_WC
+    from systems.estimation.domain import RegionOfInterest
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.point_to_plane import Touch, register_touches
+    from systems.estimation.registration import default_initial_guesses
+
+    X = np.asarray(X_CR(scenario), dtype=float)
+    mesh_W = mesh.copy().apply_transform(X_WC(scenario))
+    grid = RegionOfInterest(scenario.roi_xy_m).grid(n=GLS_FLOOR_GRID_N)
+    points, normals = top_surface(mesh_W, grid, missing="nan")
+    ok = np.all(np.isfinite(points), axis=1)
+    pairs = zip(points[ok], normals[ok], strict=True)
+    touches = [Touch(i, p, n, 500.0) for i, (p, n) in enumerate(pairs)]
+    fit = register_touches(
+        cad,
+        touches,
+        default_initial_guesses(X, points[ok]),
+        bias_prior_m=None,
+        restarts=3,
+        cad_error=stated,
+        noise_m=GLS_FLOOR_NOISE_M,
+    )
+    return registration_rms(fit["transform"], X, points[ok]) * 1e3
+
+
 def one_session(task):
     """One session and its re-registrations: a list of result rows (one
     row with the error if the session failed)."""
@@ -191,10 +233,11 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
         floor = _cad_error_floor(scenario, mesh, surface) if deviation else None
         # What a user would state of such a model: its RMS error along the
         # normals over the organ, and the wavelengths of that error.
-        stated = None
+        stated = gls_floor = None
         if deviation:
             d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
             stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
+            gls_floor = _gls_floor(scenario, mesh, surface, stated)
         # The deviating model registered twice: its error stated, and not (what
         # the trust flag can see in the touches alone).
         kinds = [("robust", "robust", stated), ("cmu", "cmu", None)]
@@ -207,6 +250,7 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
             except RegistrationError as err:
                 rows.append(row(None, str(err)))
             rows[-1]["model_floor_mm"] = floor
+            rows[-1]["gls_floor_mm"] = gls_floor
     return rows
 
 
@@ -232,8 +276,9 @@ def summarize(rows):
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
         "| max | median RMS/floor | 90th pct RMS/floor | median RMS/noise floor | untrusted "
         f"| trusted above {limit:g} mm | failed "
-        "| CAD-error floor, median (mm) | predicted CAD floor, median (mm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| CAD-error floor, median (mm) | stated-error floor, median (mm) "
+        "| predicted CAD floor, median (mm) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -245,7 +290,7 @@ def summarize(rows):
         if not ok:
             lines.append(
                 f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | - | - "
-                f"| {len(rs)} | - | - |"
+                f"| {len(rs)} | - | - | - |"
             )
             continue
         rms = np.array([r["rms_mm"] for r in ok])
@@ -257,7 +302,8 @@ def summarize(rows):
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
             f"| {np.percentile(ratio, 90):.2f} | {np.median(noise_ratio):.2f} "
             f"| {sum(not r['trusted'] for r in ok)} | {vouched} "
-            f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'cad_floor_mm')} |"
+            f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'gls_floor_mm')} "
+            f"| {_model_floor(ok, 'cad_floor_mm')} |"
         )
     return "\n".join(lines)
 
@@ -271,7 +317,8 @@ def _read_rows(path):
     """The runs of an earlier benchmark's CSV, numbers as numbers."""
     counts = {"seed", "probes", "usable", "rejected"}
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
-    numeric |= {"model_floor_mm", "cad_floor_mm", "total_floor_mm", "bound_mm"}
+    numeric |= {"model_floor_mm", "gls_floor_mm", "cad_floor_mm", "total_floor_mm"}
+    numeric |= {"bound_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
@@ -405,7 +452,11 @@ FLOOR_NOTE = (
     "its normals over the organ and the wavelengths of the deviation: CadError). CAD-error "
     "floor: the true surface under the ROI (no noise, no probe) registered to the deviating "
     "CAD model from the true pose (model_error_floor): what the model's error alone costs a "
-    "rigid registration there. Predicted CAD floor: what the stated error predicts, before "
+    "rigid registration there by ordinary least squares. Stated-error floor: the same grid "
+    "registered as the robust method does with the error stated (generalized least squares, "
+    "a multi-start about the true pose): what the best use of the statement leaves, the "
+    "floor a session's probes can be held to. Predicted CAD floor: what the stated error "
+    "predicts, before "
     "any registration knows the deviation. robust_unstated: the deviating model registered "
     "without the statement, as a user who takes the model as exact would. RMS/noise floor: "
     "against the touches' noise alone (the Cramer-Rao floor of one minimum). Untrusted: the "
