@@ -554,6 +554,13 @@ def _warn_below_design(spec, probes):
         )
 
 
+def cmd_robot_sim(args):
+    """Serve a scenario's simulated robot on its LCM bus (``diagrams.robot_sim``)."""
+    from diagrams.robot_sim import main_robot_sim
+
+    return main_robot_sim(args)
+
+
 def cmd_run(args):
     """Simulate the palpation station on a scenario (a name or a file)."""
     from diagrams.session import resume_session, run_session
@@ -567,7 +574,7 @@ def cmd_run(args):
         lambda: run_session(
             args.scenario,
             probes=args.probes,
-            fidelity=args.fidelity,
+            fidelity="hardware" if args.hardware else args.fidelity,
             strategy=args.strategy,
             seed=args.seed,
             out=args.out,
@@ -577,6 +584,7 @@ def cmd_run(args):
             gp_hyperparameters=args.gp,
             meshcat_host=args.meshcat_host,
             overwrite=args.overwrite,
+            lcm_url=args.lcm_url,
         ),
     )
 
@@ -622,6 +630,8 @@ _SESSION_FLAGS = (
     "--deformation",
     "--registration",
     "--gp",
+    "--hardware",
+    "--lcm-url",
     "--overwrite",
 )
 
@@ -934,6 +944,18 @@ def make_parser():
         help="dynamic: the controlled robot simulated (the reference); quasistatic: "
         "each probe answered by posed contact queries (fast sweeps)",
     )
+    run.add_argument(
+        "--hardware",
+        action="store_true",
+        help="probe through a robot on the scenario's LCM bus (its hardware.lcm_url) at "
+        "the probe level: a real robot's bridge, or palpate robot-sim (README: The "
+        "hardware interface)",
+    )
+    run.add_argument(
+        "--lcm-url",
+        metavar="URL",
+        help="with --hardware: the robot's LCM bus instead of the scenario's",
+    )
     run.add_argument("--out", default="results/run", help="output folder")
     run.add_argument(
         "--deformation",
@@ -965,6 +987,37 @@ def make_parser():
     )
     # The parser goes with the arguments: --resume refuses what differs from its defaults.
     run.set_defaults(func=cmd_run, run_parser=run)
+
+    sim = sub.add_parser(
+        "robot-sim",
+        help="serve a scenario's simulated robot on its LCM bus (the hardware interface's "
+        "other end)",
+        description="The simulated robot as its own process: each probe target on "
+        "PALPATION_PROBE_TARGET is probed on the scenario's Drake tissue (the quasistatic "
+        "fidelity's prober, the scenario's seeded noise) and answered on "
+        "PALPATION_PROBE_RECORD. Start it, then palpate run SCENARIO --hardware with the "
+        "same --seed.",
+    )
+    sim.add_argument("scenario", help="a scenario name, FILE.yaml or FILE.yaml:NAME")
+    sim.add_argument(
+        "--level",
+        choices=["probe"],
+        default="probe",
+        help="the interface level: probe (the robot carries out the paper's four steps)",
+    )
+    sim.add_argument("--seed", type=int, default=0, help="the session's seed (pose and noise)")
+    sim.add_argument("--lcm-url", metavar="URL", help="the LCM bus (default: the scenario's)")
+    sim.add_argument(
+        "--max-probes",
+        type=_int_at_least(1, "probes to answer"),
+        help="stop after answering this many probes",
+    )
+    sim.add_argument(
+        "--idle-timeout",
+        type=_number("seconds without a target", above=0.0),
+        help="stop after this many seconds without a target",
+    )
+    sim.set_defaults(func=cmd_robot_sim)
 
     swp = sub.add_parser(
         "sweep",

@@ -80,6 +80,7 @@ def run_session(
     meshcat_host=None,
     overwrite=False,
     resume=False,
+    lcm_url=None,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
@@ -93,7 +94,10 @@ def run_session(
         scenario_name: A scenario's name (``palpate scenarios``), or a
             scenario file, FILE.yaml or FILE.yaml:NAME.
         probes: The probe budget (default: the scenario's, the paper's).
-        fidelity: "dynamic" or "quasistatic".
+        fidelity: "dynamic" or "quasistatic", or "hardware": the station's
+            hardware build, probing through the robot on the scenario's LCM
+            bus (``hardware``; a real robot's bridge, or ``palpate
+            robot-sim``); the scenario's truth scores it as in simulation.
         strategy: The strategy's name (None: the scenario's, ``estimator.strategy``).
         seed: The strategy's seed.
         out: The output folder (its probe log is replaced).
@@ -112,6 +116,8 @@ def run_session(
             (None: 127.0.0.1, this machine only; "*": every interface).
         overwrite: Replace an earlier session's probe log in ``out``
             (refused otherwise).
+        lcm_url: The robot's LCM bus for the hardware fidelity (None: the
+            scenario's ``hardware.lcm_url``).
         resume: Continue the session whose probe log, ``session.json`` and
             ``checkpoints.jsonl`` are in ``out`` (use ``resume_session``,
             which reads the arguments from there).
@@ -137,6 +143,9 @@ def run_session(
     from systems.estimation.registration import registration_note
 
     scenario = realize_pose(load_scenario(scenario_name), seed)
+    if lcm_url is not None:
+        hardware = dataclasses.replace(scenario.hardware, lcm_url=lcm_url)
+        scenario = dataclasses.replace(scenario, hardware=hardware.validate())
     if gp_hyperparameters is not None:
         hyperparameters, output = gp_model(gp_hyperparameters)
         scenario = dataclasses.replace(
@@ -161,6 +170,7 @@ def run_session(
         "registration": registration,
         "gp_hyperparameters": gp_hyperparameters,
         "figures": bool(figures),
+        "lcm_url": lcm_url,
     }
     meshcat = None
     if meshcat_html:  # first: a host it cannot listen on stops the run before it writes
@@ -518,7 +528,8 @@ def _read_session(out):
     missing = [k for k in keys if k not in data]
     if missing:
         raise SessionError(f"{path} lacks {', '.join(missing)}: start a new run")
-    return {k: data[k] for k in keys}
+    # Written since the hardware fidelity came: None in an older session's.
+    return {**{k: data[k] for k in keys}, "lcm_url": data.get("lcm_url")}
 
 
 def _resumable(out, arguments):

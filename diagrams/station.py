@@ -54,13 +54,13 @@ class PalpationStation:
 
     Attributes:
         diagram: The Diagram.
-        fidelity: "dynamic" or "quasistatic".
+        fidelity: "dynamic", "quasistatic", or "hardware" (a real robot's).
         scenario: The Scenario.
         organ_C: The organ mesh in its CAD frame C (trimesh, m).
         estimator: The PalpationEstimator.
         logger: The ProbeRecordLogger (its ``records``, ``on_record``).
-        prober: The system that probes: the ProbeSequencer or the
-            QuasistaticProber.
+        prober: The system that probes: the ProbeSequencer, the
+            QuasistaticProber, or the LcmProbeClient.
         probing: The dynamic fidelity's ProbingDiagram (None otherwise).
         static_probe: The posed-query probe of the quasistatic fidelity
             (None otherwise); ``scenario_ground_truth`` can reuse it.
@@ -93,6 +93,8 @@ def MakePalpationStation(
     deformation=None,
     static_probe=None,
     registration=None,
+    hardware=False,
+    lcm=None,
 ):
     """Build the station for a scenario.
 
@@ -104,7 +106,7 @@ def MakePalpationStation(
 
     Args:
         scenario: A ``Scenario``.
-        fidelity: "dynamic" or "quasistatic".
+        fidelity: "dynamic", "quasistatic", or "hardware" (as ``hardware``).
         strategy: The estimator's strategy name (None: the scenario's).
         seed: Seed of the strategy's random choices and of the true pose
             when the scenario gives it as a distribution; it also shifts
@@ -122,6 +124,13 @@ def MakePalpationStation(
         static_probe: The quasistatic fidelity's ``StaticProbe`` of this
             scenario, if already made (it keeps no state between queries).
         registration: "robust" or the paper's "cmu" (None: the scenario's).
+        hardware: Build the station for a real robot instead of the plant:
+            the prober is an ``LcmProbeClient`` on the scenario's
+            ``hardware`` bus (the robot, or ``palpate robot-sim``, carries
+            out the probes); the estimator and the logger are the same, and
+            the station's fidelity is "hardware".
+        lcm: The ``DrakeLcmInterface`` to use with ``hardware`` (None: a
+            ``DrakeLcm`` on ``scenario.hardware.lcm_url``).
 
     Returns:
         PalpationStation.
@@ -130,10 +139,7 @@ def MakePalpationStation(
         ValueError: for an unknown fidelity.
     """
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
-    # A true pose given as a distribution: this seed's draw.
-    scenario = realize_pose(scenario, seed)
-    sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
-    scenario = dataclasses.replace(scenario, sensor=sensor)
+    scenario = SeededScenario(scenario, seed)
     overrides = {
         k: v
         for k, v in (
@@ -153,6 +159,8 @@ def MakePalpationStation(
         period=ESTIMATOR_PERIOD_S,
         probe_radius=scenario.probe.radius_m,
     )
+    if hardware or fidelity == "hardware":
+        return _make_hardware(scenario, mesh, estimator, log_path, lcm)
     return MakeProbingStation(
         scenario,
         estimator,
@@ -164,6 +172,15 @@ def MakePalpationStation(
         publish_period,
         static_probe,
     )
+
+
+def SeededScenario(scenario, seed):
+    """The scenario as a session of ``seed`` runs it: a true pose given as a
+    distribution drawn for the seed, the sensor noise's seed shifted by it
+    (``MakePalpationStation``; the simulated robot draws the same)."""
+    scenario = realize_pose(scenario, seed)
+    sensor = dataclasses.replace(scenario.sensor, seed=scenario.sensor.seed + int(seed))
+    return dataclasses.replace(scenario, sensor=sensor)
 
 
 def MakeProbingStation(
@@ -223,7 +240,11 @@ def MakeProbingStation(
     )
 
 
-def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat, probe):
+def QuasistaticScenarioProber(scenario, mesh, config=None, probe=None, meshcat=None):
+    """The quasistatic fidelity's prober of a scenario (drawn pose and sensor
+    seed as given): its ``QuasistaticProber``, the ``StaticProbe`` it poses
+    and the ``ProbingConfig`` it follows. The station and the simulated
+    robot (``diagrams.robot_sim``) probe with the same one."""
     if probe is None:
         probe = StaticProbe(
             lambda plant: populate_world(plant, scenario, mesh),
@@ -241,19 +262,22 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
         point, _ = top_surface(mesh_W, np.array([[x, y]]), missing="nan")
         return point[0, 2] + r + 2e-3
 
-    builder = DiagramBuilder()
-    prober = builder.AddNamedSystem(
-        "prober",
-        QuasistaticProber(
-            probe,
-            config,
-            r,
-            period=QUASISTATIC_PERIOD_S,
-            sensor=scenario.sensor,
-            start_height=start_height,
-            sample_period=max(h, 2e-3),
-        ),
+    prober = QuasistaticProber(
+        probe,
+        config,
+        r,
+        period=QUASISTATIC_PERIOD_S,
+        sensor=scenario.sensor,
+        start_height=start_height,
+        sample_period=max(h, 2e-3),
     )
+    return prober, probe, config
+
+
+def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat, probe):
+    builder = DiagramBuilder()
+    prober, probe, config = QuasistaticScenarioProber(scenario, mesh, config, probe, meshcat)
+    builder.AddNamedSystem("prober", prober)
     plan, logger = AddPlanAndLogger(builder, prober, targets, ESTIMATOR_PERIOD_S, log_path)
     ExportStationPorts(builder, prober, plan, logger)
     diagram = builder.Build()
@@ -270,6 +294,31 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
         meshcat=meshcat,
     )
     station.extra["config"] = config
+    station.extra["target_system"] = plan
+    return station
+
+
+def _make_hardware(scenario, mesh, estimator, log_path, lcm):
+    from pydrake.lcm import DrakeLcm
+
+    from systems.hardware import LcmProbeClient
+
+    hw = scenario.hardware.validate()
+    if lcm is None:
+        lcm = DrakeLcm(hw.lcm_url)
+    builder = DiagramBuilder()
+    prober = builder.AddNamedSystem(
+        "prober",
+        LcmProbeClient(
+            lcm, QUASISTATIC_PERIOD_S, timeout_s=hw.timeout_s, probe_radius=scenario.probe.radius_m
+        ),
+    )
+    plan, logger = AddPlanAndLogger(builder, prober, estimator, ESTIMATOR_PERIOD_S, log_path)
+    ExportStationPorts(builder, prober, plan, logger)
+    diagram = builder.Build()
+    diagram.set_name("palpation_station_hardware")
+    station = PalpationStation(diagram, "hardware", scenario, mesh, estimator, logger, prober)
+    station.extra["lcm"] = lcm  # the bus outlives the build
     station.extra["target_system"] = plan
     return station
 
@@ -414,5 +463,7 @@ __all__ = [
     "MakePalpationStation",
     "MakeProbingStation",
     "PalpationStation",
+    "QuasistaticScenarioProber",
     "RunPalpation",
+    "SeededScenario",
 ]

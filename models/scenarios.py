@@ -114,6 +114,35 @@ class SensorConfig:
     seed: int = 0
 
 
+# The hardware interface's levels (README: "The hardware interface").
+HARDWARE_LEVELS = ("probe",)
+
+
+@dataclass
+class HardwareConfig:
+    """How the station reaches a real robot (``palpate run --hardware``)."""
+
+    # The robot's LCM bus (Drake's default URL with ttl=0: multicast that
+    # stays on this machine; a real robot's bus names its interface).
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    # The interface level: probe (the robot's controller carries out the
+    # paper's four steps and answers each target with a record).
+    level: str = "probe"
+    # Wall time to wait for a probe's record before it is flagged, s.
+    timeout_s: float = 30.0
+
+    def validate(self, label="hardware"):
+        if self.level not in HARDWARE_LEVELS:
+            raise ValueError(
+                f"{label}.level: {self.level!r} is not one of {', '.join(HARDWARE_LEVELS)}"
+            )
+        if not self.timeout_s > 0:
+            raise ValueError(f"{label}.timeout_s: {self.timeout_s} must be positive (s)")
+        if not self.lcm_url:
+            raise ValueError(f"{label}.lcm_url: give the robot's LCM bus (e.g. udpm://...)")
+        return self
+
+
 @dataclass
 class Scenario:
     # What the scenario reproduces, in a sentence.
@@ -147,6 +176,8 @@ class Scenario:
     # How the CAD model the estimator is handed differs from the organ
     # (``models.cad``; default: it is the organ).
     cad: CadConfig = field(default_factory=CadConfig)
+    # The real robot's bus and interface level (palpate run --hardware).
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
     # Set by ``realize_pose``: the seed X_CR was drawn for, when it was
     # given as a distribution (not for scenario files).
     pose_seed: typing.Optional[int] = None  # noqa: UP045 (Drake's YAML reads Optional)
@@ -462,6 +493,7 @@ def validate(scenario, label="scenario", base_dir="."):
         (scenario.probing, "probing"),
         (scenario.estimator, "estimator"),
         (scenario.cad, "cad"),
+        (scenario.hardware, "hardware"),
     )
     for config, name in configs:
         try:

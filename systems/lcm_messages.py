@@ -16,6 +16,7 @@ import numpy as np
 from systems.estimation.probe_log import STATUSES, ProbeRecord
 from systems.lcmtypes.palpation import (
     cartesian_pose_t,
+    hold_t,
     probe_record_t,
     probe_target_t,
     robot_status_t,
@@ -29,11 +30,13 @@ SERVO_CP = "PALPATION_SERVO_CP"  # station -> robot, servo level (setpoint)
 MEASURED_CP = "PALPATION_MEASURED_CP"  # robot -> station, servo level (pose)
 MEASURED_CF = "PALPATION_MEASURED_CF"  # robot -> station, servo level (wrench)
 ROBOT_STATUS = "PALPATION_ROBOT_STATUS"  # robot -> station, both levels
+HOLD = "PALPATION_HOLD"  # station -> robot, both levels: stop and hold
 
 # The robot's states in robot_status_t.state.
 ROBOT_STATES = ("enabled", "holding", "fault")
 
 __all__ = [
+    "HOLD",
     "MEASURED_CF",
     "MEASURED_CP",
     "PROBE_RECORD",
@@ -43,6 +46,8 @@ __all__ = [
     "SERVO_CP",
     "MessageError",
     "cartesian_pose_t",
+    "hold_message",
+    "hold_t",
     "pose_message",
     "probe_record_t",
     "probe_target_t",
@@ -163,4 +168,12 @@ def status_message(state, time_s, fault=""):
     msg.utime = _utime(time_s)
     msg.state = state
     msg.fault = fault
+    return msg
+
+
+def hold_message(reason, time_s):
+    """A hold_t: stop and hold, and why."""
+    msg = hold_t()
+    msg.utime = _utime(time_s)
+    msg.reason = str(reason)
     return msg

@@ -9,3 +9,4 @@ from .probe_record_t import probe_record_t as probe_record_t
 from .cartesian_pose_t import cartesian_pose_t as cartesian_pose_t
 from .wrench_t import wrench_t as wrench_t
 from .robot_status_t import robot_status_t as robot_status_t
+from .hold_t import hold_t as hold_t
