@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 from pydrake.common.value import Value
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from systems.estimation.probe_log import ProbeRecord
 from systems.lcm_messages import (
@@ -38,6 +38,7 @@ from systems.lcm_messages import (
     robot_status_t,
     target_message,
 )
+from systems.quasistatic import DeclareProberOutputs
 
 
 class _ClientState:
@@ -110,22 +111,7 @@ class LcmProbeClient(LeafSystem):
         self._observed = self.DeclareVectorInputPort("probes_observed", 1)
         self._state = self.DeclareAbstractState(Value(_ClientState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self.Update)
-        ticket = {self.abstract_state_ticket(self._state)}
-        self.DeclareAbstractOutputPort(
-            "probe_record",
-            lambda: Value(object()),
-            lambda context, out: out.set_value(self._read(context).record),
-            prerequisites_of_calc=ticket,
-        )
-        self.DeclareVectorOutputPort(
-            "probes_done",
-            BasicVector(1),
-            lambda context, out: out.SetFromVector([self._read(context).done]),
-            prerequisites_of_calc=ticket,
-        )
-
-    def _read(self, context):
-        return context.get_abstract_state(self._state).get_value()
+        DeclareProberOutputs(self, self._state)
 
     def _on_record(self, data):
         try:

@@ -58,6 +58,30 @@ from systems.procedure import (
 _UP = np.array([0.0, 0.0, 1.0])
 
 
+def DeclareProberOutputs(system, state):
+    """A prober's outputs, read from its abstract ``state`` (an object with
+    ``record`` and ``done``): ``probe_record`` (the last finished record,
+    None before) and ``probes_done``. Every prober the station can hold (the
+    quasistatic one, the hardware interface's) has them."""
+    ticket = {system.abstract_state_ticket(state)}
+
+    def read(context):
+        return context.get_abstract_state(state).get_value()
+
+    system.DeclareAbstractOutputPort(
+        "probe_record",
+        lambda: Value(object()),
+        lambda context, out: out.set_value(read(context).record),
+        prerequisites_of_calc=ticket,
+    )
+    system.DeclareVectorOutputPort(
+        "probes_done",
+        BasicVector(1),
+        lambda context, out: out.SetFromVector([read(context).done]),
+        prerequisites_of_calc=ticket,
+    )
+
+
 class _ProberState:
     """What the prober has done: the probe count, the last record, the noise generator."""
 
@@ -154,19 +178,7 @@ class QuasistaticProber(LeafSystem):
             # Drawing is output, not state: a publish after the update.
             self._drawn = 0
             self.DeclarePeriodicPublishEvent(period, period, self.Draw)
-        ticket = {self.abstract_state_ticket(self._state)}
-        self.DeclareAbstractOutputPort(
-            "probe_record",
-            lambda: Value(object()),
-            lambda context, out: out.set_value(self._read(context).record),
-            prerequisites_of_calc=ticket,
-        )
-        self.DeclareVectorOutputPort(
-            "probes_done",
-            BasicVector(1),
-            lambda context, out: out.SetFromVector([self._read(context).done]),
-            prerequisites_of_calc=ticket,
-        )
+        DeclareProberOutputs(self, self._state)
 
     def _read(self, context):
         return context.get_abstract_state(self._state).get_value()
