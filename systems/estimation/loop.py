@@ -17,7 +17,7 @@ loop, once, without Drake: the station's estimator system hosts it (one
 - the registration's schedule (``config.registration``: the robust
   point-to-plane method or the paper's CMU): the full multi-start at the ``register_from``-th
   usable probe and every ``reregister_every`` after, seeded around the
-  running estimate (and the identity, the paper's guess); one refinement
+  identity (the paper's guess) and around the running estimate; one refinement
   from the last estimate in between; a failed attempt keeps the last
   estimate and its message;
 - the target handed to the prober is where to aim the ball so that it
@@ -387,12 +387,19 @@ class PalpationLoop:
         self._full = full
 
     def _full_seeds(self, usable):
-        # The multi-start: the paper's guess (the identity) and, once there
-        # is an estimate, the default seeds around it instead.
+        # The multi-start: the default seeds about the paper's guess (the
+        # identity) and, once there is an estimate, about it as well. With
+        # the identity alone beside the estimate's seeds, a session whose
+        # running pose had gone 24 mm off stayed there, where the seeds about
+        # the identity found 0.98 mm at a lower cost (shared liver, the
+        # paper's noise, seed 63).
         if self.registration is None:
             return None
         points = np.vstack([r.positions for r in usable])
-        return [np.eye(4), *default_initial_guesses(self.registration.transform, points)]
+        return [
+            *default_initial_guesses(np.eye(4), points),
+            *default_initial_guesses(self.registration.transform, points),
+        ]
 
     def _try_register(self, usable, seeds):
         c = self.config
