@@ -237,7 +237,10 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
         if deviation:
             d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
             stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
-            gls_floor = _gls_floor(scenario, mesh, surface, stated)
+            # The organ, pose and model are the noise's twins': one floor
+            # for both, made with the noise-free log (``_share_gls_floors``).
+            if noise == "none":
+                gls_floor = _gls_floor(scenario, mesh, surface, stated)
         # The deviating model registered twice: its error stated, and not (what
         # the trust flag can see in the touches alone).
         kinds = [("robust", "robust", stated), ("cmu", "cmu", None)]
@@ -434,7 +437,22 @@ def _write_csv(path, rows):
         writer.writerows(rows)
 
 
+def _share_gls_floors(rows):
+    """Each noisy run's stated-error floor from its noise-free twin (the same
+    organ, seed and deviation: the same pose and CAD model)."""
+    floors = {
+        (r["organ"], int(r["seed"]), r["cad_deviation_mm"]): r.get("gls_floor_mm")
+        for r in rows
+        if r["noise"] == "none" and r.get("gls_floor_mm") is not None
+    }
+    for r in rows:
+        if r.get("cad_deviation_mm") and r.get("gls_floor_mm") is None:
+            r["gls_floor_mm"] = floors.get((r["organ"], int(r["seed"]), r["cad_deviation_mm"]))
+    return rows
+
+
 def _write(out, rows, header):
+    _share_gls_floors(rows)
     os.makedirs(out, exist_ok=True)
     stem = os.path.join(out, "generalization")
     _write_csv(stem + ".csv", rows)
