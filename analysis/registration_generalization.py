@@ -155,7 +155,7 @@ def log_path(logs, name, noise, seed):
 
 
 def _one_session(task):
-    name, noise, seed, logs = task
+    name, noise, seed, logs, stated_floor = task
     from diagrams.station import MakePalpationStation, RunPalpation
     from models.scenarios import X_CR
 
@@ -175,7 +175,8 @@ def _one_session(task):
     session = _row(name, noise, seed, records, X_CR(scenario), "session", 0.0)
     session = session(estimate["registration"], estimate["registration_error"])
     session["wall_s"] = wall
-    return [session, *reregister(name, noise, seed, records, scenario, mesh)]
+    rows = reregister(name, noise, seed, records, scenario, mesh, stated_floor)
+    return [session, *rows]
 
 
 def _row(name, noise, seed, records, X_true, kind, deviation):
@@ -210,7 +211,7 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
     return row
 
 
-def reregister(name, noise, seed, records, scenario=None, mesh=None):
+def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floor=False):
     """A session log registered again, from the paper's guess, to the exact
     and the deviating CAD models: the rows (robust and CMU on the exact one)."""
     from models.cad import CadConfig, cad_model
@@ -239,7 +240,7 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None):
             stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
             # The organ, pose and model are the noise's twins': one floor
             # for both, made with the noise-free log (``_share_gls_floors``).
-            if noise == "none":
+            if stated_floor and noise == "none":
                 gls_floor = _gls_floor(scenario, mesh, surface, stated)
         # The deviating model registered twice: its error stated, and not (what
         # the trust flag can see in the touches alone).
@@ -261,8 +262,9 @@ def reregister_log(task):
     """``reregister`` of a log written by an earlier run (--from-logs)."""
     from systems.estimation.probe_log import read_probe_log
 
-    name, noise, seed, logs = task
-    return reregister(name, noise, seed, read_probe_log(log_path(logs, name, noise, seed)))
+    name, noise, seed, logs, stated_floor = task
+    records = read_probe_log(log_path(logs, name, noise, seed))
+    return reregister(name, noise, seed, records, stated_floor=stated_floor)
 
 
 def summarize(rows):
@@ -369,6 +371,12 @@ def main(argv=None):
         "from DIR/sessions.csv)",
     )
     parser.add_argument(
+        "--stated-floor",
+        action="store_true",
+        help="also the stated-error floor of each deviating CAD model (a generalized "
+        "multi-start on a dense noise-free grid: about 30 s an organ and seed)",
+    )
+    parser.add_argument(
         "--table-from",
         metavar="CSV",
         help="no sessions: the table of an earlier run's CSV, with the CAD-error floors added",
@@ -389,7 +397,12 @@ def main(argv=None):
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     logs = args.from_logs or args.logs or os.path.join(args.out, "logs")
     os.makedirs(logs, exist_ok=True)
-    tasks = [(n, noise, seed, logs) for n in names for noise in args.noises for seed in seeds]
+    tasks = [
+        (n, noise, seed, logs, args.stated_floor)
+        for n in names
+        for noise in args.noises
+        for seed in seeds
+    ]
     t0 = time.perf_counter()
     rows = []
     sessions = []
