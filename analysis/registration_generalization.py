@@ -59,20 +59,29 @@ def model_error_floor(name, seed, deviation_mm):
     return _cad_error_floor(scenario, mesh, cad)
 
 
-def _cad_error_floor(scenario, mesh, cad):
-    """``model_error_floor`` of a drawn scenario, its organ and its CAD ``SurfaceModel``, mm."""
+def _true_surface_grid(scenario, mesh, n):
+    """The true pose X_CR and the organ's surface under an n x n grid over the
+    ROI, cast down the tool frame's -z (the points in R, m; their normals),
+    where there is surface."""
     from models.features import top_surface
     from models.scenarios import X_CR, X_WC
     from systems.estimation.domain import RegionOfInterest
-    from systems.estimation.metrics import registration_rms
-    from systems.estimation.point_to_plane import refine_point_to_plane
 
     X = np.asarray(X_CR(scenario), dtype=float)
     # The tool frame R is the world W: the organ posed there, cast from above.
     mesh_W = mesh.copy().apply_transform(X_WC(scenario))
-    grid = RegionOfInterest(scenario.roi_xy_m).grid(n=FLOOR_GRID_N)
-    points_R, _ = top_surface(mesh_W, grid, missing="nan")
-    points_R = points_R[np.all(np.isfinite(points_R), axis=1)]
+    grid = RegionOfInterest(scenario.roi_xy_m).grid(n=n)
+    points, normals = top_surface(mesh_W, grid, missing="nan")
+    ok = np.all(np.isfinite(points), axis=1)
+    return X, points[ok], normals[ok]
+
+
+def _cad_error_floor(scenario, mesh, cad):
+    """``model_error_floor`` of a drawn scenario, its organ and its CAD ``SurfaceModel``, mm."""
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.point_to_plane import refine_point_to_plane
+
+    X, points_R, _ = _true_surface_grid(scenario, mesh, FLOOR_GRID_N)
     T = refine_point_to_plane(cad, points_R, X, robust=False)[0]
     return registration_rms(T, X, points_R) * 1e3
 
@@ -93,30 +102,23 @@ def _gls_floor(scenario, mesh, cad, stated):
     and the lowest chosen), against the true pose. Touches this dense and
     exact leave only the model's error: a session's probes can be expected
     to do no better."""
-    from models.features import top_surface
-    from models.scenarios import X_CR, X_WC
-    from systems.estimation.domain import RegionOfInterest
     from systems.estimation.metrics import registration_rms
     from systems.estimation.point_to_plane import Touch, register_touches
     from systems.estimation.registration import default_initial_guesses
 
-    X = np.asarray(X_CR(scenario), dtype=float)
-    mesh_W = mesh.copy().apply_transform(X_WC(scenario))
-    grid = RegionOfInterest(scenario.roi_xy_m).grid(n=GLS_FLOOR_GRID_N)
-    points, normals = top_surface(mesh_W, grid, missing="nan")
-    ok = np.all(np.isfinite(points), axis=1)
-    pairs = zip(points[ok], normals[ok], strict=True)
+    X, points, normals = _true_surface_grid(scenario, mesh, GLS_FLOOR_GRID_N)
+    pairs = zip(points, normals, strict=True)
     touches = [Touch(i, p, n, 500.0) for i, (p, n) in enumerate(pairs)]
     fit = register_touches(
         cad,
         touches,
-        default_initial_guesses(X, points[ok]),
+        default_initial_guesses(X, points),
         bias_prior_m=None,
         restarts=3,
         cad_error=stated,
         noise_m=GLS_FLOOR_NOISE_M,
     )
-    return registration_rms(fit["transform"], X, points[ok]) * 1e3
+    return registration_rms(fit["transform"], X, points) * 1e3
 
 
 def one_session(task):
