@@ -732,17 +732,7 @@ def _minima(
             error, m^2 (the chi^2 then generalized: e^T C^-1 e); None:
             sigma^2 I.
     """
-    zz = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
-    lam = 1.0 / bias_prior_m**2 if (z is not None and bias_prior_m) else 0.0
-    L = None if covariance is None else np.linalg.cholesky(covariance)
-
-    def chi2(T, b):
-        e = point_to_plane_residuals(surface, A, T)[2] - b * zz
-        if L is not None:
-            e = solve_triangular(L, e, lower=True)
-            return float(e @ e) + lam * b**2
-        return float(np.sum(e**2)) / sigma**2 + lam * b**2
-
+    chi2 = _chi2(surface, A, z, bias_prior_m, sigma, covariance)
     base = chi2(*best)
     kept = [np.asarray(best[0], dtype=float)]
     weights, distances = [1.0], [0.0]
@@ -756,6 +746,28 @@ def _minima(
         weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
         distances.append(near[0])
     return np.array(weights) / np.sum(weights), np.array(distances)
+
+
+def _chi2(surface, A, z=None, bias_prior_m=None, sigma=None, covariance=None):
+    """The chi^2 of a pose and touch bias on the touches A: chi2(T, beta).
+
+    The residuals less the bias (``touch_bias_regressor`` z; None: none),
+    whitened by the Cholesky factor of ``covariance`` (generalized least
+    squares) or divided by ``sigma``, squared and summed, plus the bias's
+    Gaussian prior of standard deviation ``bias_prior_m``.
+    """
+    zz = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
+    lam = 1.0 / bias_prior_m**2 if (z is not None and bias_prior_m) else 0.0
+    L = None if covariance is None else np.linalg.cholesky(covariance)
+
+    def chi2(T, b):
+        e = point_to_plane_residuals(surface, A, T)[2] - b * zz
+        if L is not None:
+            e = solve_triangular(L, e, lower=True)
+            return float(e @ e) + lam * b**2
+        return float(np.sum(e**2)) / sigma**2 + lam * b**2
+
+    return chi2
 
 
 def neighbour_correlation(points, residuals, k=3, radius=8e-3):
@@ -1111,18 +1123,13 @@ def _gls_multi_start(surface, A, solutions, covariance, polish, bound, restarts)
         and every polished one within the bound, the chosen first
         ([(T, beta)], for ``_minima``).
     """
-    L = np.linalg.cholesky(covariance)
-    zz = np.zeros(len(A)) if polish["z"] is None else polish["z"]
-    prior = polish["bias_prior_m"]
-    lam = 1.0 / prior**2 if (polish["z"] is not None and prior) else 0.0
+    chi2 = _chi2(surface, A, polish["z"], polish["bias_prior_m"], covariance=covariance)
 
     def polished(T0, beta0):
         T, _, it, ok, beta = refine_point_to_plane(
             surface, A, np.asarray(T0, float), beta=beta0, covariance=covariance, **polish
         )
-        r = point_to_plane_residuals(surface, A, T)[2] - beta * zz
-        e = solve_triangular(L, r, lower=True)
-        cost = float(e @ e) + lam * beta**2
+        cost = chi2(T, beta)
         if bound is not None and not bound.admits(T, A):
             cost = np.inf
         return T, beta, it, ok, cost
