@@ -274,14 +274,24 @@ def QuasistaticScenarioProber(scenario, mesh, config=None, probe=None, meshcat=N
     return prober, probe, config
 
 
-def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat, probe):
+def _station_diagram(prober, targets, log_path, name):
+    """A station's diagram around a prober with the quasistatic prober's ports
+    (one probe per update): the targets' source and the logger wired to it,
+    the signals exported. Returns (diagram, the target system, the logger)."""
     builder = DiagramBuilder()
-    prober, probe, config = QuasistaticScenarioProber(scenario, mesh, config, probe, meshcat)
     builder.AddNamedSystem("prober", prober)
     plan, logger = AddPlanAndLogger(builder, prober, targets, ESTIMATOR_PERIOD_S, log_path)
     ExportStationPorts(builder, prober, plan, logger)
     diagram = builder.Build()
-    diagram.set_name("palpation_station_quasistatic")
+    diagram.set_name(name)
+    return diagram, plan, logger
+
+
+def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, meshcat, probe):
+    prober, probe, config = QuasistaticScenarioProber(scenario, mesh, config, probe, meshcat)
+    diagram, plan, logger = _station_diagram(
+        prober, targets, log_path, "palpation_station_quasistatic"
+    )
     station = PalpationStation(
         diagram,
         "quasistatic",
@@ -306,17 +316,12 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm):
     hw = scenario.hardware.validate()
     if lcm is None:
         lcm = DrakeLcm(hw.lcm_url)
-    builder = DiagramBuilder()
-    prober = builder.AddNamedSystem(
-        "prober",
-        LcmProbeClient(
-            lcm, QUASISTATIC_PERIOD_S, timeout_s=hw.timeout_s, probe_radius=scenario.probe.radius_m
-        ),
+    prober = LcmProbeClient(
+        lcm, QUASISTATIC_PERIOD_S, timeout_s=hw.timeout_s, probe_radius=scenario.probe.radius_m
     )
-    plan, logger = AddPlanAndLogger(builder, prober, estimator, ESTIMATOR_PERIOD_S, log_path)
-    ExportStationPorts(builder, prober, plan, logger)
-    diagram = builder.Build()
-    diagram.set_name("palpation_station_hardware")
+    diagram, plan, logger = _station_diagram(
+        prober, estimator, log_path, "palpation_station_hardware"
+    )
     station = PalpationStation(diagram, "hardware", scenario, mesh, estimator, logger, prober)
     station.extra["lcm"] = lcm  # the bus outlives the build
     station.extra["target_system"] = plan
@@ -378,7 +383,7 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
     Returns:
         (records, the estimator's final estimate dict (None without an
         estimator; its registration from ``PalpationLoop.final_registration``,
-        the running one as ``tracked_registration``), simulator).
+        the running one in its ``loop``), simulator).
     """
     if on_record is None:
         station.logger.on_record = None
@@ -418,8 +423,7 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
             station.diagram.GetOutputPort("estimator.estimate").Eval(simulator.get_context())
         )
         # The session's answer: the full multi-start on every record (the
-        # running estimate may only be tracked), as the summary reports it.
-        estimate["tracked_registration"] = estimate["registration"]
+        # running estimate, in the loop, may only be tracked).
         estimate["registration"], estimate["registration_error"] = estimate[
             "loop"
         ].final_registration()

@@ -99,7 +99,7 @@ class LcmProbeClient(LeafSystem):
         self._timeout = float(timeout_s)
         self._radius = float(probe_radius)
         self._poll_ms = int(poll_ms)
-        # What the bus delivered, by probe id (the raw message, decoded when due).
+        # The record messages the bus delivered, by probe id (made records when due).
         self._inbox = {}
         self._robot = None  # the last robot_status_t
         self._heard = False  # whether the robot has been heard from at all

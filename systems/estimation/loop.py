@@ -423,8 +423,9 @@ class PalpationLoop:
         refinement from the last pose), and a tracked pose neither leaves a
         wrong basin nor knows the other minima its uncertainty counts. A
         session's answer is therefore a full multi-start on every usable
-        record (seeded about the running estimate), unless the last
-        registration already was one. The loop itself is left as it is.
+        record (``_full_seeds``: about the identity and the running
+        estimate), unless the last registration already was one. The loop
+        itself is left as it is.
 
         Returns:
             (RegistrationResult or None, its error message or None): the
@@ -433,8 +434,7 @@ class PalpationLoop:
         usable = distinct([r for r in self.records if is_usable(r)])
         if self.surface is None or self._full or len(usable) < self.config.register_from:
             return self.registration, self.registration_error
-        result, error = self._try_register(usable, self._full_seeds(usable))
-        return result, error
+        return self._try_register(usable, self._full_seeds(usable))
 
     def stiffness_map(self):
         """Posterior mean and std on the candidate grid, N/m."""
