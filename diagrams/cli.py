@@ -17,6 +17,7 @@ from systems.estimation.constants import (
     DEFORMATIONS,
     FIDELITIES,
     GP_MODELS,
+    HARDWARE_LEVELS,
     MM,
     REGISTRATION_METHODS,
     STRATEGY_NAMES,
@@ -1001,7 +1002,7 @@ def make_parser():
     sim.add_argument("scenario", help="a scenario name, FILE.yaml or FILE.yaml:NAME")
     sim.add_argument(
         "--level",
-        choices=["probe"],
+        choices=HARDWARE_LEVELS,
         default="probe",
         help="the interface level: probe (the robot carries out the paper's four steps)",
     )

@@ -26,6 +26,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from models import organs
 from models.cad import CadConfig
 from models.errors import ScenarioError
+from systems.estimation.constants import HARDWARE_LEVELS
 from systems.estimation.loop import EstimatorConfig
 from systems.estimation.textfile import read_text_file
 from systems.procedure import ProbingConfig
@@ -112,10 +113,6 @@ class SensorConfig:
     period_s: float = 1e-3
     # Seed of the sensor noise.
     seed: int = 0
-
-
-# The hardware interface's levels (README: "The hardware interface").
-HARDWARE_LEVELS = ("probe",)
 
 
 @dataclass

@@ -50,6 +50,11 @@ def gp_model(name):
 # robot simulated, or each probe answered by posed contact queries.
 FIDELITIES = ("dynamic", "quasistatic")
 
+# The hardware interface's levels (``models.scenarios.HardwareConfig``; README:
+# "The hardware interface"): probe, the robot's controller carries out the
+# paper's four steps.
+HARDWARE_LEVELS = ("probe",)
+
 # The CMU's depth models (``systems.estimation.registration.cmu_register``):
 # d = (F - b) / c from the set's whole line fit, or the paper's d = F / c.
 DEFORMATIONS = ("affine", "linear")
