@@ -20,6 +20,7 @@ from systems.estimation.constants import (
     HARDWARE_LEVELS,
     MM,
     REGISTRATION_METHODS,
+    SERVO_CLOCKS,
     STRATEGY_NAMES,
 )
 
@@ -586,6 +587,8 @@ def cmd_run(args):
             meshcat_host=args.meshcat_host,
             overwrite=args.overwrite,
             lcm_url=args.lcm_url,
+            hardware_level=args.level,
+            hardware_clock=args.clock,
         ),
     )
 
@@ -593,9 +596,11 @@ def cmd_run(args):
 def _run_and_print(args, session):
     """Run ``session()`` (a new or a resumed one) and print its summary line;
     the exit status (2, naming the problem, for a session's ValueError)."""
+    from systems.lcm_messages import RobotLinkError
+
     try:
         summary, outputs = session()
-    except ValueError as err:
+    except (ValueError, RobotLinkError) as err:
         print(f"palpate run: error: {err}", file=sys.stderr)
         return 2
     if summary["resumed"] is not None:
@@ -633,6 +638,8 @@ _SESSION_FLAGS = (
     "--gp",
     "--hardware",
     "--lcm-url",
+    "--level",
+    "--clock",
     "--overwrite",
 )
 
@@ -949,13 +956,27 @@ def make_parser():
         "--hardware",
         action="store_true",
         help="probe through a robot on the scenario's LCM bus (its hardware.lcm_url) at "
-        "the probe level: a real robot's bridge, or palpate robot-sim (README: The "
+        "its hardware.level: a real robot's bridge, or palpate robot-sim (README: The "
         "hardware interface)",
     )
     run.add_argument(
         "--lcm-url",
         metavar="URL",
         help="with --hardware: the robot's LCM bus instead of the scenario's",
+    )
+    run.add_argument(
+        "--level",
+        choices=HARDWARE_LEVELS,
+        help="with --hardware: the interface level instead of the scenario's "
+        "(hardware.level): probe, the robot carries out each probe; servo, the station's "
+        "sequencer and force controller drive it by Cartesian setpoints",
+    )
+    run.add_argument(
+        "--clock",
+        choices=SERVO_CLOCKS,
+        help="with --hardware at the servo level: wall (a real robot streaming in wall "
+        "time) or lockstep (palpate robot-sim --level servo: each setpoint answered by one "
+        "step); default: the scenario's hardware.clock, wall",
     )
     run.add_argument("--out", default="results/run", help="output folder")
     run.add_argument(
@@ -993,30 +1014,42 @@ def make_parser():
         "robot-sim",
         help="serve a scenario's simulated robot on its LCM bus (the hardware interface's "
         "other end)",
-        description="The simulated robot as its own process: each probe target on "
-        "PALPATION_PROBE_TARGET is probed on the scenario's Drake tissue (the quasistatic "
-        "fidelity's prober, the scenario's seeded noise) and answered on "
-        "PALPATION_PROBE_RECORD. Start it, then palpate run SCENARIO --hardware with the "
-        "same --seed.",
+        description="The simulated robot as its own process. At the probe level each "
+        "probe target on PALPATION_PROBE_TARGET is probed on the scenario's Drake tissue "
+        "(the quasistatic fidelity's prober, the scenario's seeded noise) and answered on "
+        "PALPATION_PROBE_RECORD. At the servo level the dynamic fidelity's plant runs in "
+        "wall time: setpoints on PALPATION_SERVO_CP drive its joint servo, and the "
+        "measured pose and wrench go out on PALPATION_MEASURED_CP and PALPATION_MEASURED_CF "
+        "every control period. Start it, then palpate run SCENARIO --hardware --level "
+        "LEVEL with the same --seed.",
     )
     sim.add_argument("scenario", help="a scenario name, FILE.yaml or FILE.yaml:NAME")
     sim.add_argument(
         "--level",
         choices=HARDWARE_LEVELS,
         default="probe",
-        help="the interface level: probe (the robot carries out the paper's four steps)",
+        help="the interface level: probe (the robot carries out the paper's four steps) "
+        "or servo (the station's sequencer and force controller drive it by setpoints)",
+    )
+    sim.add_argument(
+        "--clock",
+        choices=SERVO_CLOCKS,
+        default="lockstep",
+        help="servo level: lockstep (one plant step per station command; run the station "
+        "with --clock lockstep) or wall (the plant held to the wall clock, as a real "
+        "robot; Drake's plant may not keep up on a small machine)",
     )
     sim.add_argument("--seed", type=int, default=0, help="the session's seed (pose and noise)")
     sim.add_argument("--lcm-url", metavar="URL", help="the LCM bus (default: the scenario's)")
     sim.add_argument(
         "--max-probes",
         type=_int_at_least(1, "probes to answer"),
-        help="stop after answering this many probes",
+        help="probe level: stop after answering this many probes",
     )
     sim.add_argument(
         "--idle-timeout",
         type=_number("seconds without a target", above=0.0),
-        help="stop after this many seconds without a target",
+        help="stop after this many seconds without a target (servo level: a setpoint)",
     )
     sim.set_defaults(func=cmd_robot_sim)
 

@@ -256,6 +256,42 @@ def AddVisualization(builder, plant, scene_graph, meshcat, publish_period):
     )
 
 
+def AddProcedure(builder, scenario, config, targets, wrench, position, log_path=None):
+    """The paper's probing procedure on a robot's readings: the hybrid force
+    controller, the probe sequencer, the targets' source and the probe log.
+
+    Args:
+        builder: The DiagramBuilder.
+        scenario: A ``Scenario`` (its time step and probe radius).
+        config: The ``ProbingConfig`` (``scenario_probing_config``'s).
+        targets: As for ``MakeProbingDiagram``.
+        wrench: The output port of the measured wrench on the tool (6).
+        position: The output port of the measured ball centre (3).
+        log_path: The probe log, or None.
+
+    Returns:
+        (controller, sequencer, target system, logger); the controller's
+        ``desired_state`` is for the caller to connect (the plant's PD, or
+        a robot's setpoint).
+    """
+    h = scenario.plant_config.time_step
+    controller = builder.AddNamedSystem(
+        "controller", HybridForceController(period=h, max_speed=config.move_speed_m_per_s)
+    )
+    # The sequencer decides at 500 Hz at most: at the 4 mm/s touch speed that
+    # is 8 um per decision, and it halves its Python cost at h = 1 ms.
+    sequencer = builder.AddNamedSystem(
+        "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
+    )
+    plan, logger = AddPlanAndLogger(builder, sequencer, targets, h, log_path)
+    for name in ("mode", "position", "force_direction", "force"):
+        builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
+    builder.Connect(wrench, controller.GetInputPort("wrench"))
+    builder.Connect(wrench, sequencer.GetInputPort("wrench"))
+    builder.Connect(position, sequencer.GetInputPort("position"))
+    return controller, sequencer, plan, logger
+
+
 def MakeProbingDiagram(
     scenario,
     targets,
@@ -299,34 +335,21 @@ def MakeProbingDiagram(
         AddVisualization(builder, plant, scene_graph, meshcat, publish_period)
     config = scenario_probing_config(scenario, mesh, config)
     wrench, position, _ = AddProbeSensors(builder, plant, robot, scenario.sensor)
-    controller = builder.AddNamedSystem(
-        "controller", HybridForceController(period=h, max_speed=config.move_speed_m_per_s)
-    )
-    # The sequencer decides at 500 Hz at most: at the 4 mm/s touch speed that
-    # is 8 um per decision, and it halves its Python cost at h = 1 ms.
-    sequencer = builder.AddNamedSystem(
-        "sequencer", ProbeSequencer(config, scenario.probe.radius_m, period=max(h, 2e-3))
-    )
-    plan, logger = AddPlanAndLogger(builder, sequencer, targets, h, log_path)
     if faults:
         from systems.faults import SensorFaultInjector
 
         injector = builder.AddNamedSystem("sensor_faults", SensorFaultInjector(faults, h))
         builder.Connect(wrench, injector.GetInputPort("wrench"))
         builder.Connect(position, injector.GetInputPort("position"))
+        wrench, position = injector.GetOutputPort("wrench"), injector.GetOutputPort("position")
+    controller, sequencer, plan, logger = AddProcedure(
+        builder, scenario, config, targets, wrench, position, log_path
+    )
+    if faults:
         for name in ("phase", "probes_done"):
             builder.Connect(sequencer.GetOutputPort(name), injector.GetInputPort(name))
-        wrench, position = injector.GetOutputPort("wrench"), injector.GetOutputPort("position")
-    for name in ("mode", "position", "force_direction", "force"):
-        builder.Connect(sequencer.GetOutputPort(name), controller.GetInputPort(name))
-    builder.Connect(wrench, controller.GetInputPort("wrench"))
-    builder.Connect(wrench, sequencer.GetInputPort("wrench"))
-    builder.Connect(position, sequencer.GetInputPort("position"))
     builder.Connect(
         controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot)
-    )
-    weight = 9.81 * sum(
-        plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
     )
     builder.ExportInput(plant.get_actuation_input_port(robot), "robot.feedforward_force")
     ExportStationPorts(builder, sequencer, plan, logger)
@@ -334,8 +357,16 @@ def MakeProbingDiagram(
     diagram.set_name(name)
     out = ProbingDiagram(diagram, plant, robot, tissue, controller, sequencer, logger, config)
     out.extra["target_system"] = plan
-    out.extra["gravity_feedforward"] = np.array([0.0, 0.0, weight])
+    out.extra["gravity_feedforward"] = gravity_feedforward(plant, robot)
     return out
+
+
+def gravity_feedforward(plant, robot):
+    """The joint forces (x, y, z) that carry the probe's moving carriage and tool, N."""
+    weight = 9.81 * sum(
+        plant.GetBodyByName(b, robot).default_mass() for b in ("z_carriage", "tool")
+    )
+    return np.array([0.0, 0.0, weight])
 
 
 def ExportStationPorts(builder, prober, plan, logger):

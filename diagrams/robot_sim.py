@@ -9,24 +9,39 @@ on ``PALPATION_PROBE_RECORD``; the robot's status goes out on
 ``PALPATION_ROBOT_STATUS`` at 10 Hz. It is what ``palpate robot-sim`` runs:
 the "hardware" a test or a user can start without a robot, in the place of
 the lab's bridge to its own.
+
+``serve_servo_level`` answers the servo level: the dynamic fidelity's plant
+and tissue, with the scenario's seeded sensors, simulated in wall time; its
+``ServoRobotBridge`` takes each setpoint on ``PALPATION_SERVO_CP`` to the
+robot's joint servo and publishes the measured pose and wrench on
+``PALPATION_MEASURED_CP`` and ``PALPATION_MEASURED_CF`` every control period.
 """
 
 import sys
 import time
 
 import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, LeafSystem
 
 from systems.lcm_messages import (
     HOLD,
+    MEASURED_CF,
+    MEASURED_CP,
     PROBE_RECORD,
     PROBE_TARGET,
     ROBOT_STATUS,
+    SERVO_CP,
     MessageError,
+    cartesian_pose_t,
     hold_t,
+    pose_message,
+    position_from_message,
     probe_target_t,
     record_message,
     status_message,
     target_from_message,
+    wrench_message,
 )
 
 # The robot's status is published at least this often, s.
@@ -73,7 +88,7 @@ def serve_probe_level(
     inbox = []
     lcm.Subscribe(PROBE_TARGET, lambda data: inbox.append(data))
     holds = []  # the station's hold commands (a quasistatic probe is over when answered)
-    lcm.Subscribe(HOLD, lambda data: holds.append(hold_t.decode(data).reason))
+    lcm.Subscribe(HOLD, lambda data: holds.append(_hold_reason(data)))
     answered = {}  # probe id -> its record's message (a repeated target gets it again)
     t_start = last_target = time.monotonic()
     last_status = -np.inf
@@ -111,17 +126,298 @@ def serve_probe_level(
     return len(answered)
 
 
+def _hold_reason(data):
+    try:
+        return hold_t.decode(data).reason
+    except Exception as err:  # still a hold: the station asked to stop
+        return f"(a hold message that is no hold_t: {err})"
+
+
+class _BridgeState:
+    def __init__(self, start):
+        self.setpoint = np.asarray(start, dtype=float).copy()
+        self.velocity = np.zeros(3)
+        self.setpoint_utime = 0  # the last servo_cp taken
+        self.hold_utime = -1  # servo_cp at or before a hold's time is not taken
+        self.holding = False
+
+    def __deepcopy__(self, memo):
+        other = _BridgeState(self.setpoint)
+        other.__dict__.update(self.__dict__)
+        other.setpoint, other.velocity = self.setpoint.copy(), self.velocity.copy()
+        return other
+
+
+class ServoRobotBridge(LeafSystem):
+    """The simulated robot's servo-level driver (a lab's bridge to its robot
+    does this job): commands in, measurements out, at the control period.
+
+    Each update publishes the measured pose and the wrench the tool applies
+    to the tissue (base frame, about the ball's centre), echoing the utime
+    of the last command taken, then takes the newest ``PALPATION_SERVO_CP``
+    (older or repeated ones are left out) as the joint servo's desired
+    position, with the velocity between it and the last; on
+    ``PALPATION_HOLD`` it holds where the robot is until a setpoint newer
+    than the hold comes. Its status goes out at 10 Hz (wall time).
+
+    Clocks (``systems.servo.LcmServoInterface``): "wall" holds the
+    simulation to the wall clock (``RealtimePacer``; a plant slower than
+    real time falls behind, and says so in its overruns); "lockstep" waits
+    at each update for the station's next command (a setpoint or a hold),
+    so that each command is answered by one step.
+
+    Args:
+        lcm: The robot's bus.
+        period: The control period, s.
+        start: The ball centre's starting position, m (held until told).
+        clock: "wall" or "lockstep".
+        idle_timeout_s: In lockstep, stop waiting after this long without
+            a command (``stopped`` is then set; None: wait for ever; the
+            first command is waited for at least 300 s).
+
+    Ports (inputs):
+        wrench (6): the tissue's wrench on the tool (torque, force), world
+            axes, N m and N (the noisy F/T sensor's).
+        position (3): the measured ball centre, m.
+
+    Ports (outputs):
+        desired_state (6): the joint servo's desired position and velocity.
+    """
+
+    def __init__(self, lcm, period, start, clock="lockstep", idle_timeout_s=None):
+        super().__init__()
+        from systems.servo import RealtimePacer
+
+        self._lcm = lcm
+        self._h = float(period)
+        self.clock = clock
+        self.pacer = RealtimePacer(lcm) if clock == "wall" else None
+        self._idle = idle_timeout_s
+        self._setpoints, self._holds = [], []
+        self.last_command_wall = None  # wall time of the last command taken
+        self.rejected = 0  # setpoints out of order or outside the contract
+        self.stopped = False
+        self._last_status = -np.inf
+        self._t_start = time.monotonic()
+        lcm.Subscribe(SERVO_CP, self._setpoints.append)
+        lcm.Subscribe(HOLD, self._holds.append)
+        self._wrench = self.DeclareVectorInputPort("wrench", 6)
+        self._position = self.DeclareVectorInputPort("position", 3)
+        self._state = self.DeclareAbstractState(Value(_BridgeState(start)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Update)
+        self.DeclareVectorOutputPort(
+            "desired_state",
+            BasicVector(6),
+            self.CalcDesired,
+            prerequisites_of_calc={self.abstract_state_ticket(self._state)},
+        )
+
+    def CalcDesired(self, context, output):
+        s = context.get_abstract_state(self._state).get_value()
+        output.SetFromVector(np.r_[s.setpoint, s.velocity])
+
+    def _publish(self, t, p, w, s):
+        echo = max(s.setpoint_utime, s.hold_utime, 0)
+        self._lcm.Publish(MEASURED_CP, pose_message(p, t, setpoint_utime=echo).encode())
+        # The tool's wrench on the tissue: the tissue's on the tool, negated.
+        wrench = wrench_message(-w[3:], t, torque=-w[:3], setpoint_utime=echo)
+        self._lcm.Publish(MEASURED_CF, wrench.encode())
+        self._status(t, s)
+
+    def _status(self, t, s):
+        now = time.monotonic()
+        if now - self._last_status >= STATUS_PERIOD_S:
+            state_name = "holding" if s.holding else "enabled"
+            self._lcm.Publish(ROBOT_STATUS, status_message(state_name, t).encode())
+            self._last_status = now
+
+    def Update(self, context, state):
+        t = context.get_time()
+        s = state.get_mutable_abstract_state(self._state).get_mutable_value()
+        p = np.asarray(self._position.Eval(context), dtype=float)
+        w = np.asarray(self._wrench.Eval(context), dtype=float)
+        if self.pacer is not None:
+            self.pacer.pace(t)
+            self._publish(t, p, w, s)
+            self._lcm.HandleSubscriptions(0)
+        else:
+            self._publish(t, p, w, s)
+            if not self._await_command(t, p, w, s):
+                self.stopped = True
+                return
+        self._take(s, p)
+
+    def _await_command(self, t, p, w, s):
+        """Lockstep: wait for the station's next command, saying again what
+        the robot measures while it waits (the station may be starting)."""
+        said = time.monotonic()
+        while not (self._setpoints or self._holds):
+            self._lcm.HandleSubscriptions(10)
+            now = time.monotonic()
+            if now - said >= STATUS_PERIOD_S:
+                self._publish(t, p, w, s)
+                said = now
+            if self._idle is not None:
+                last = self.last_command_wall
+                idle = now - (self._t_start if last is None else last)
+                if idle > (self._idle if last is not None else max(self._idle, 300.0)):
+                    return False
+        return True
+
+    def _take(self, s, p):
+        for data in self._holds:
+            try:
+                s.hold_utime = max(s.hold_utime, hold_t.decode(data).utime)
+            except Exception:  # still a hold: the station asked to stop
+                s.hold_utime = max(s.hold_utime, s.setpoint_utime)
+            s.holding = True
+            s.setpoint, s.velocity = p.copy(), np.zeros(3)
+            self.last_command_wall = time.monotonic()
+        self._holds.clear()
+        newest = None
+        for data in self._setpoints:
+            try:
+                msg = cartesian_pose_t.decode(data)
+                position_from_message(msg, SERVO_CP)
+            except Exception:
+                self.rejected += 1
+                continue
+            if msg.utime <= max(s.setpoint_utime, s.hold_utime):
+                self.rejected += msg.utime < s.setpoint_utime
+                continue
+            if newest is None or msg.utime > newest.utime:
+                newest = msg
+        self._setpoints.clear()
+        if newest is not None:
+            target = np.asarray(newest.position, dtype=float)
+            dt = (newest.utime - s.setpoint_utime) * 1e-6 if s.setpoint_utime else self._h
+            s.velocity = np.zeros(3) if s.holding else (target - s.setpoint) / max(dt, self._h)
+            s.setpoint, s.setpoint_utime, s.holding = target, newest.utime, False
+            self.last_command_wall = time.monotonic()
+
+
+def MakeServoRobot(scenario, mesh, lcm, clock="lockstep", idle_timeout_s=None):
+    """The simulated robot of the servo level: the plant with the scenario's
+    tissue and sensors, its joint servo driven by a ``ServoRobotBridge``.
+
+    Returns:
+        (diagram, bridge, the gravity feed-forward to fix on the diagram's
+        ``robot.feedforward_force`` input, plant, robot, start position).
+    """
+    from pydrake.multibody.plant import AddMultibodyPlant
+    from pydrake.systems.framework import DiagramBuilder
+
+    from diagrams.probing import gravity_feedforward, safe_height
+    from models.world import populate_world
+    from systems.sensors import AddProbeSensors
+
+    h = scenario.plant_config.time_step
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(scenario.plant_config, builder)
+    robot, _ = populate_world(plant, scenario, mesh)
+    plant.Finalize()
+    wrench, position, _ = AddProbeSensors(builder, plant, robot, scenario.sensor)
+    start = np.array([0.0, 0.0, safe_height(scenario, mesh)])
+    bridge = builder.AddNamedSystem(
+        "servo_bridge", ServoRobotBridge(lcm, h, start, clock, idle_timeout_s)
+    )
+    builder.Connect(wrench, bridge.GetInputPort("wrench"))
+    builder.Connect(position, bridge.GetInputPort("position"))
+    builder.Connect(
+        bridge.GetOutputPort("desired_state"), plant.get_desired_state_input_port(robot)
+    )
+    builder.ExportInput(plant.get_actuation_input_port(robot), "robot.feedforward_force")
+    diagram = builder.Build()
+    diagram.set_name("servo_robot_sim")
+    return diagram, bridge, gravity_feedforward(plant, robot), plant, robot, start
+
+
+def serve_servo_level(
+    scenario,
+    seed=0,
+    lcm_url=None,
+    idle_timeout_s=None,
+    organ_C=None,
+    log=None,
+    lcm=None,
+    clock="lockstep",
+):
+    """Serve the servo level from the simulated robot until no command has
+    come for ``idle_timeout_s`` (None: never; before the first command it
+    waits at least 300 s, while the station builds).
+
+    Args:
+        scenario, seed, lcm_url, organ_C, log: As for ``serve_probe_level``.
+        idle_timeout_s: Stop after this long (wall time) without a command.
+        lcm: A bus to use instead of ``lcm_url``'s.
+        clock: "lockstep" (one step per command; the station's
+            ``hardware.clock`` must say so too) or "wall" (the plant held
+            to the wall clock, as a real robot).
+
+    Returns:
+        The simulated time served, s.
+    """
+    from pydrake.lcm import DrakeLcm
+    from pydrake.systems.analysis import Simulator
+
+    from diagrams.station import SeededScenario
+    from models.scenarios import organ_mesh
+
+    mesh = organ_mesh(scenario) if organ_C is None else organ_C
+    scenario = SeededScenario(scenario, seed)
+    lcm = lcm or DrakeLcm(lcm_url or scenario.hardware.lcm_url)
+    diagram, bridge, feedforward, plant, robot, start = MakeServoRobot(
+        scenario, mesh, lcm, clock, idle_timeout_s
+    )
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetInputPort("robot.feedforward_force").FixValue(context, feedforward)
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), robot, start)
+    simulator.Initialize()
+    if log is not None:
+        print(f"robot-sim: servo level ready ({clock} clock)", file=log, flush=True)
+    t_start = time.monotonic()
+    while not bridge.stopped:
+        simulator.AdvanceTo(context.get_time() + 0.25)
+        last = bridge.last_command_wall
+        if idle_timeout_s is not None and clock == "wall":
+            idle = time.monotonic() - (t_start if last is None else last)
+            if idle > (idle_timeout_s if last is not None else max(idle_timeout_s, 300.0)):
+                break
+    if log is not None:
+        wall = time.monotonic() - t_start
+        text = f"robot-sim: served {context.get_time():.1f} s of simulated time in {wall:.1f} s"
+        if bridge.pacer is not None:
+            lags = 1e3 * np.asarray(bridge.pacer.lags)
+            text += (
+                f"; lag behind the wall clock median {np.median(lags):.2f} ms, max "
+                f"{lags.max():.1f} ms, {bridge.pacer.overruns} overruns"
+            )
+        print(f"{text}; {bridge.rejected} setpoints left out", file=log, flush=True)
+    return context.get_time()
+
+
 def main_robot_sim(args):
-    """``palpate robot-sim``: serve the scenario's probe level until stopped."""
+    """``palpate robot-sim``: serve the scenario's robot at a level until stopped."""
     from models.scenarios import load_scenario
 
     scenario = load_scenario(args.scenario)
     print(
-        f"robot-sim: {args.scenario} seed {args.seed}, probe level on "
+        f"robot-sim: {args.scenario} seed {args.seed}, {args.level} level on "
         f"{args.lcm_url or scenario.hardware.lcm_url}",
         file=sys.stderr,
         flush=True,
     )
+    if args.level == "servo":
+        serve_servo_level(
+            scenario,
+            seed=args.seed,
+            lcm_url=args.lcm_url,
+            idle_timeout_s=args.idle_timeout,
+            log=sys.stderr,
+            clock=args.clock,
+        )
+        return 0
     n = serve_probe_level(
         scenario,
         seed=args.seed,

@@ -81,6 +81,8 @@ def run_session(
     overwrite=False,
     resume=False,
     lcm_url=None,
+    hardware_level=None,
+    hardware_clock=None,
 ):
     """One palpation session on a named scenario, with all its outputs.
 
@@ -118,6 +120,10 @@ def run_session(
             (refused otherwise).
         lcm_url: The robot's LCM bus for the hardware fidelity (None: the
             scenario's ``hardware.lcm_url``).
+        hardware_level: The hardware interface's level, "probe" or "servo"
+            (None: the scenario's ``hardware.level``).
+        hardware_clock: The servo level's clock, "wall" or "lockstep" (None:
+            the scenario's ``hardware.clock``).
         resume: Continue the session whose probe log, ``session.json`` and
             ``checkpoints.jsonl`` are in ``out`` (use ``resume_session``,
             which reads the arguments from there).
@@ -143,8 +149,10 @@ def run_session(
     from systems.estimation.registration import registration_note
 
     scenario = realize_pose(load_scenario(scenario_name), seed)
-    if lcm_url is not None:
-        hardware = dataclasses.replace(scenario.hardware, lcm_url=lcm_url)
+    overrides = {"lcm_url": lcm_url, "level": hardware_level, "clock": hardware_clock}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides:
+        hardware = dataclasses.replace(scenario.hardware, **overrides)
         scenario = dataclasses.replace(scenario, hardware=hardware.validate())
     if gp_hyperparameters is not None:
         hyperparameters, output = gp_model(gp_hyperparameters)
@@ -171,6 +179,8 @@ def run_session(
         "gp_hyperparameters": gp_hyperparameters,
         "figures": bool(figures),
         "lcm_url": lcm_url,
+        "hardware_level": hardware_level,
+        "hardware_clock": hardware_clock,
     }
     meshcat = None
     if meshcat_html:  # first: a host it cannot listen on stops the run before it writes
@@ -379,6 +389,8 @@ def run_session(
             for name, f in probe.tissue.files.items()
         },
     }
+    if fidelity == "hardware":
+        summary["hardware"] = _hardware_summary(scenario, station)
     outputs = ["probes.csv (written as it went)", "summary.json", "curve.csv"]
     if not figures:
         write_json(os.path.join(out, "summary.json"), summary)
@@ -438,6 +450,25 @@ def run_session(
         outputs.append(f"the recording {meshcat_html}")
     write_json(os.path.join(out, "summary.json"), summary)
     return summary, outputs
+
+
+def _hardware_summary(scenario, station):
+    """What a hardware session's summary says of its robot and link."""
+    hw = scenario.hardware
+    out = {
+        "level": hw.level,
+        "clock": hw.clock if hw.level == "servo" else None,
+        "lcm_url": hw.lcm_url,
+        # The scores above are against the scenario's simulated truth: right
+        # for palpate robot-sim; a real robot's organ has none to score by.
+        "scored_against": "the scenario's simulated truth (palpate robot-sim); with a "
+        "real robot the registration and map scores above are not measurements",
+    }
+    link = station.extra.get("link")
+    if link is not None:
+        out["link"] = link.stats()
+        out["link_lost"] = station.extra.get("link_lost") or None
+    return out
 
 
 def resume_session(out, probes=None, progress=True, meshcat_html=None, meshcat_host=None):
@@ -529,7 +560,12 @@ def _read_session(out):
     if missing:
         raise SessionError(f"{path} lacks {', '.join(missing)}: start a new run")
     # Written since the hardware fidelity came: None in an older session's.
-    return {**{k: data[k] for k in keys}, "lcm_url": data.get("lcm_url")}
+    return {
+        **{k: data[k] for k in keys},
+        "lcm_url": data.get("lcm_url"),
+        "hardware_level": data.get("hardware_level"),
+        "hardware_clock": data.get("hardware_clock"),
+    }
 
 
 def _resumable(out, arguments):

@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from diagrams.probing import (
     AddPlanAndLogger,
+    AddProcedure,
     ExportStationPorts,
     MakeProbingDiagram,
     ProbeRecordLogger,
@@ -124,11 +125,14 @@ def MakePalpationStation(
         static_probe: The quasistatic fidelity's ``StaticProbe`` of this
             scenario, if already made (it keeps no state between queries).
         registration: "robust" or the paper's "cmu" (None: the scenario's).
-        hardware: Build the station for a real robot instead of the plant:
-            the prober is an ``LcmProbeClient`` on the scenario's
-            ``hardware`` bus (the robot, or ``palpate robot-sim``, carries
-            out the probes); the estimator and the logger are the same, and
-            the station's fidelity is "hardware".
+        hardware: Build the station for a real robot instead of the plant,
+            on the scenario's ``hardware`` bus, at its ``hardware.level``:
+            at the probe level the prober is an ``LcmProbeClient`` (the
+            robot, or ``palpate robot-sim``, carries out the probes); at
+            the servo level the sequencer and the force controller run here
+            on the robot's measured pose and wrench (``LcmServoInterface``).
+            The estimator and the logger are the same, and the station's
+            fidelity is "hardware".
         lcm: The ``DrakeLcmInterface`` to use with ``hardware`` (None: a
             ``DrakeLcm`` on ``scenario.hardware.lcm_url``).
 
@@ -160,7 +164,7 @@ def MakePalpationStation(
         probe_radius=scenario.probe.radius_m,
     )
     if hardware or fidelity == "hardware":
-        return _make_hardware(scenario, mesh, estimator, log_path, lcm)
+        return _make_hardware(scenario, mesh, estimator, log_path, lcm, config)
     return MakeProbingStation(
         scenario,
         estimator,
@@ -308,7 +312,7 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
     return station
 
 
-def _make_hardware(scenario, mesh, estimator, log_path, lcm):
+def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None):
     from pydrake.lcm import DrakeLcm
 
     from systems.hardware import LcmProbeClient
@@ -316,6 +320,8 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm):
     hw = scenario.hardware.validate()
     if lcm is None:
         lcm = DrakeLcm(hw.lcm_url)
+    if hw.level == "servo":
+        return _make_servo(scenario, mesh, estimator, log_path, lcm, config)
     prober = LcmProbeClient(
         lcm, QUASISTATIC_PERIOD_S, timeout_s=hw.timeout_s, probe_radius=scenario.probe.radius_m
     )
@@ -325,6 +331,50 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm):
     station = PalpationStation(diagram, "hardware", scenario, mesh, estimator, logger, prober)
     station.extra["lcm"] = lcm  # the bus outlives the build
     station.extra["target_system"] = plan
+    return station
+
+
+def _make_servo(scenario, mesh, estimator, log_path, lcm, config=None):
+    """The servo level's station: the sequencer and the force controller on
+    the robot's measured pose and wrench over LCM (``LcmServoInterface``).
+    ``estimator`` is the PalpationEstimator or, as for ``MakeProbingStation``,
+    a target list (tests)."""
+    from systems.servo import LcmServoInterface
+
+    hw = scenario.hardware
+    config = scenario_probing_config(scenario, mesh, config)
+    builder = DiagramBuilder()
+    link = builder.AddNamedSystem(
+        "robot_link",
+        LcmServoInterface(
+            lcm,
+            period=scenario.plant_config.time_step,
+            stale_s=hw.stale_limit_s(),
+            force_limit_N=config.force_limit_N,
+            timeout_s=hw.timeout_s,
+            clock=hw.clock,
+            max_speed=config.move_speed_m_per_s,
+        ),
+    )
+    controller, sequencer, plan, logger = AddProcedure(
+        builder,
+        scenario,
+        config,
+        estimator,
+        link.GetOutputPort("wrench"),
+        link.GetOutputPort("position"),
+        log_path,
+    )
+    builder.Connect(link.GetOutputPort("link_fault"), sequencer.GetInputPort("link_fault"))
+    builder.Connect(controller.GetOutputPort("desired_state"), link.GetInputPort("desired_state"))
+    ExportStationPorts(builder, sequencer, plan, logger)
+    diagram = builder.Build()
+    diagram.set_name("palpation_station_hardware_servo")
+    estimator = estimator if isinstance(estimator, PalpationEstimator) else None
+    station = PalpationStation(diagram, "hardware", scenario, mesh, estimator, logger, sequencer)
+    station.extra.update(
+        lcm=lcm, target_system=plan, level="servo", link=link, controller=controller, config=config
+    )
     return station
 
 
@@ -397,6 +447,8 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
     prepare = None if resume is None else lambda context: _resume(station, context, *resume)
     if station.fidelity == "dynamic":
         records, simulator = run_probes(station.probing, n_probes, prepare=prepare)
+    elif station.extra.get("level") == "servo":
+        records, simulator = _run_servo(station, n_probes, prepare)
     else:
         t0 = time.perf_counter()
         simulator = Simulator(station.diagram)
@@ -428,6 +480,42 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
             "loop"
         ].final_registration()
     return records, estimate, simulator
+
+
+def _run_servo(station, n_probes, prepare):
+    """Simulate the servo level's station in wall time until the budget is
+    spent or the robot's link is lost (``station.extra["link_lost"]`` says
+    why; the records so far are logged)."""
+    t0 = time.perf_counter()
+    simulator = Simulator(station.diagram)
+    context = simulator.get_mutable_context()
+    station.extra["root_context"] = context
+    if prepare is not None:
+        prepare(context)
+    link, controller = station.extra["link"], station.extra["controller"]
+    # The controller starts where the robot is (RobotLinkError if none).
+    p = link.WaitForRobot(link.GetMyMutableContextFromRoot(context))
+    controller.set_position(controller.GetMyMutableContextFromRoot(context), p)
+    budget = budget_monitor(station.diagram, n_probes)
+    station.extra["link_lost"] = ""
+
+    def monitor(root):
+        lost = link.lost(link.GetMyContextFromRoot(root))
+        if lost:
+            station.extra["link_lost"] = lost
+            return EventStatus.ReachedTermination(station.diagram, lost)
+        return budget(root)
+
+    simulator.set_monitor(monitor)
+    remaining = max(n_probes - len(station.logger.records(context)), 0)
+    limit = remaining * (station.extra["config"].time_limit_s + 2.0)
+    simulator.Initialize()
+    t1 = time.perf_counter()
+    simulator.AdvanceTo(context.get_time() + limit)
+    station.extra["setup_s"] = t1 - t0
+    station.extra["advance_s"] = time.perf_counter() - t1
+    station.logger.close()
+    return station.logger.records(context), simulator
 
 
 def _checkpoint(station, record):

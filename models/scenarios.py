@@ -26,7 +26,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from models import organs
 from models.cad import CadConfig
 from models.errors import ScenarioError
-from systems.estimation.constants import HARDWARE_LEVELS
+from systems.estimation.constants import HARDWARE_LEVELS, SERVO_CLOCKS
 from systems.estimation.loop import EstimatorConfig
 from systems.estimation.textfile import read_text_file
 from systems.procedure import ProbingConfig
@@ -123,10 +123,31 @@ class HardwareConfig:
     # stays on this machine; a real robot's bus names its interface).
     lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
     # The interface level: probe (the robot's controller carries out the
-    # paper's four steps and answers each target with a record).
+    # paper's four steps and answers each target with a record) or servo
+    # (the station's sequencer and force controller send Cartesian
+    # setpoints and read the measured pose and wrench at the control rate).
     level: str = "probe"
-    # Wall time to wait for a probe's record before it is flagged, s.
+    # Probe level: wall time to wait for a probe's record before it is
+    # flagged; servo level: how long the link may stay faulted before the
+    # session ends (with its records logged), s.
     timeout_s: float = 30.0
+    # Servo level, the clock: "wall" (a real robot streams its measurements
+    # in wall time; the station's simulation is held to it) or "lockstep"
+    # (each setpoint is answered by one step of the robot: palpate
+    # robot-sim --level servo, whose Drake plant runs slower than real time
+    # on a small machine).
+    clock: str = "wall"
+    # Servo level: a measured stream silent this long is a fault (the probe
+    # under way is flagged and the robot told to hold), s; in lockstep, the
+    # longest wait for a step's answer. None: 0.05 s on the wall clock, 2 s
+    # in lockstep.
+    stale_s: typing.Optional[float] = None  # noqa: UP045 (Drake's YAML reads Optional)
+
+    def stale_limit_s(self):
+        """The stale limit in force (``stale_s``, or the clock's default)."""
+        if self.stale_s is not None:
+            return float(self.stale_s)
+        return 2.0 if self.clock == "lockstep" else 0.05
 
     def validate(self, label="hardware"):
         if self.level not in HARDWARE_LEVELS:
@@ -135,6 +156,12 @@ class HardwareConfig:
             )
         if not self.timeout_s > 0:
             raise ValueError(f"{label}.timeout_s: {self.timeout_s} must be positive (s)")
+        if self.stale_s is not None and not self.stale_s > 0:
+            raise ValueError(f"{label}.stale_s: {self.stale_s} must be positive (s)")
+        if self.clock not in SERVO_CLOCKS:
+            raise ValueError(
+                f"{label}.clock: {self.clock!r} is not one of {', '.join(SERVO_CLOCKS)}"
+            )
         if not self.lcm_url:
             raise ValueError(f"{label}.lcm_url: give the robot's LCM bus (e.g. udpm://...)")
         return self

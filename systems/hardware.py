@@ -126,7 +126,7 @@ class LcmProbeClient(LeafSystem):
         try:
             self._robot = robot_status_t.decode(data)
             self._heard = True
-        except ValueError:
+        except Exception:  # a garbled status is no status: the timeout still holds
             pass
 
     def SetResumeState(self, context, records, noise_state=None):

@@ -45,10 +45,12 @@ __all__ = [
     "ROBOT_STATUS",
     "SERVO_CP",
     "MessageError",
+    "RobotLinkError",
     "cartesian_pose_t",
     "hold_message",
     "hold_t",
     "pose_message",
+    "position_from_message",
     "probe_record_t",
     "probe_target_t",
     "record_from_message",
@@ -57,6 +59,7 @@ __all__ = [
     "status_message",
     "target_from_message",
     "target_message",
+    "wrench_from_message",
     "wrench_message",
     "wrench_t",
 ]
@@ -64,6 +67,10 @@ __all__ = [
 
 class MessageError(ValueError):
     """A message from the robot that breaks the contract (what is wrong, in words)."""
+
+
+class RobotLinkError(RuntimeError):
+    """The robot cannot be reached at all (nothing heard within the connect timeout)."""
 
 
 def _utime(time_s):
@@ -141,23 +148,63 @@ def record_from_message(msg):
     )
 
 
-def pose_message(position, time_s, quaternion=(1.0, 0.0, 0.0, 0.0)):
+def pose_message(position, time_s, quaternion=(1.0, 0.0, 0.0, 0.0), setpoint_utime=0):
     """A cartesian_pose_t (servo_cp or measured_cp): the tool frame's origin in the
-    base, m, and its orientation (w, x, y, z)."""
+    base, m, and its orientation (w, x, y, z); a measured_cp's ``setpoint_utime``
+    is that of the last servo_cp the robot had taken."""
     msg = cartesian_pose_t()
     msg.utime = _utime(time_s)
+    msg.setpoint_utime = int(setpoint_utime)
     msg.position = [float(v) for v in np.asarray(position, dtype=float).reshape(3)]
     msg.quaternion = [float(v) for v in np.asarray(quaternion, dtype=float).reshape(4)]
     return msg
 
 
-def wrench_message(force, time_s, torque=(0.0, 0.0, 0.0)):
-    """A wrench_t (measured_cf): force, N, and torque, N m, in the base frame."""
+def wrench_message(force, time_s, torque=(0.0, 0.0, 0.0), setpoint_utime=0):
+    """A wrench_t (measured_cf): the force, N, and torque, N m, the tool applies to
+    the tissue, in the base frame, about the ball's centre."""
     msg = wrench_t()
     msg.utime = _utime(time_s)
+    msg.setpoint_utime = int(setpoint_utime)
     msg.force = [float(v) for v in np.asarray(force, dtype=float).reshape(3)]
     msg.torque = [float(v) for v in np.asarray(torque, dtype=float).reshape(3)]
     return msg
+
+
+def position_from_message(msg, channel=MEASURED_CP):
+    """The tool's position (3,), m, of a cartesian_pose_t.
+
+    Raises:
+        MessageError: for a position that is not finite, or an orientation
+            that is not a unit quaternion (the robot only translates the
+            probe: its tool frame keeps the base's axes within 1e-3).
+    """
+    p = np.asarray(msg.position, dtype=float)
+    q = np.asarray(msg.quaternion, dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise MessageError(f"{channel}: the position {p} is not finite")
+    if not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-6):
+        raise MessageError(f"{channel}: the quaternion {q} is not a unit quaternion (w x y z)")
+    if abs(abs(q[0]) - 1.0) > 1e-3:
+        raise MessageError(
+            f"{channel}: the tool is rotated (quaternion {q}); the station's probe keeps "
+            "the base's axes: send the pose of a frame at the ball's centre with them"
+        )
+    return p
+
+
+def wrench_from_message(msg, channel=MEASURED_CF):
+    """The tissue's wrench on the tool (6: torque, force; N m, N), as the
+    station's sequencer and force controller read it, of a wrench_t (which
+    carries the tool's on the tissue).
+
+    Raises:
+        MessageError: for a force or torque that is not finite.
+    """
+    w = np.concatenate([np.asarray(msg.torque, dtype=float), np.asarray(msg.force, dtype=float)])
+    if not np.all(np.isfinite(w)):
+        raise MessageError(f"{channel}: the wrench (torque, force) {w} is not finite")
+    return -w
 
 
 def status_message(state, time_s, fault=""):

@@ -95,6 +95,9 @@ class ProbeSequencer(LeafSystem):
             probe starts only when it equals probes_done.
         wrench (6): measured wrench on the tool (torque, force), N m and N.
         position (3): measured ball centre p_WB, m.
+        link_fault (abstract str, optional): why the robot's link is
+            unsound (the servo level's ``LcmServoInterface``): a probe under
+            way ends ``sensor_fault`` with the reason.
 
     Ports (outputs):
         mode (1), position (3), force_direction (3), force (1): the
@@ -124,6 +127,9 @@ class ProbeSequencer(LeafSystem):
         self._observed = self.DeclareVectorInputPort("probes_observed", 1)
         self._wrench = self.DeclareVectorInputPort("wrench", 6)
         self._position = self.DeclareVectorInputPort("position", 3)
+        # Optional: why the robot's link is unsound ("" when sound), from the
+        # servo level's LcmServoInterface; unconnected in simulation.
+        self._link = self.DeclareAbstractInputPort("link_fault", Value(""))
         self._state = self.DeclareAbstractState(Value(self._initial_state()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.Update)
         ticket = {self.abstract_state_ticket(self._state)}
@@ -245,7 +251,8 @@ class ProbeSequencer(LeafSystem):
             if self._ready(context, s):
                 self._begin_probe(s, context, t, p)
             return
-        if phase not in ("retract", "start") and self._fault(s, t, p, f):
+        link = self._link.Eval(context) if self._link.HasValue(context) else ""
+        if phase not in ("retract", "start") and self._fault(s, t, p, f, link):
             return
         elapsed = t - s["t_phase"]
         if phase == "move_above":
@@ -415,7 +422,10 @@ class ProbeSequencer(LeafSystem):
         s["phase"] = phase
         s["t_phase"] = t
 
-    def _fault(self, s, t, p, f):
+    def _fault(self, s, t, p, f, link=""):
+        if link:
+            self._finish(s, t, "sensor_fault", f"the robot link: {link}")
+            return True
         fault = sensor_fault(self._c, f, p, len(s["positions"])) or timed_out(
             self._c, t - s["t_probe"], s["phase"]
         )

@@ -52,8 +52,13 @@ FIDELITIES = ("dynamic", "quasistatic")
 
 # The hardware interface's levels (``models.scenarios.HardwareConfig``; README:
 # "The hardware interface"): probe, the robot's controller carries out the
-# paper's four steps.
-HARDWARE_LEVELS = ("probe",)
+# paper's four steps; servo, the station's sequencer and force controller
+# exchange Cartesian setpoints and the measured pose and wrench with it.
+HARDWARE_LEVELS = ("probe", "servo")
+
+# The servo level's clocks (``systems.servo.LcmServoInterface``): wall, the
+# robot streams in wall time; lockstep, it steps once per command.
+SERVO_CLOCKS = ("wall", "lockstep")
 
 # The CMU's depth models (``systems.estimation.registration.cmu_register``):
 # d = (F - b) / c from the set's whole line fit, or the paper's d = F / c.

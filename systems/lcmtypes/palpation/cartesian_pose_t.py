@@ -11,18 +11,32 @@ class cartesian_pose_t(object):
     """
     Servo level (CRTK names): station -> robot PALPATION_SERVO_CP, the
     Cartesian setpoint at the control rate; robot -> station
-    PALPATION_MEASURED_CP, the measured tool pose.
+    PALPATION_MEASURED_CP, the measured tool pose. Each stream's utime must
+    grow (the station flags a message older than its predecessor).
     """
 
-    __slots__ = ["utime", "position", "quaternion"]
+    __slots__ = ["utime", "setpoint_utime", "position", "quaternion"]
 
-    __typenames__ = ["int64_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double"]
 
-    __dimensions__ = [None, [3], [4]]
+    __dimensions__ = [None, None, [3], [4]]
 
     def __init__(self):
         self.utime = 0
-        """ LCM Type: int64_t """
+        """
+        servo_cp: the station's time of the setpoint; measured_cp: the
+        robot's time of the measurement, us
+        LCM Type: int64_t
+        """
+
+        self.setpoint_utime = 0
+        """
+        measured_cp: the utime of the last servo_cp the robot had taken
+        when it measured (0 before any): the station's round-trip latency;
+        servo_cp: 0
+        LCM Type: int64_t
+        """
+
         self.position = [ 0.0 for dim0 in range(3) ]
         """
         the tool frame's origin (the ball's centre) in the base, m
@@ -43,7 +57,7 @@ class cartesian_pose_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">q", self.utime))
+        buf.write(struct.pack(">qq", self.utime, self.setpoint_utime))
         buf.write(struct.pack('>3d', *self.position[:3]))
         buf.write(struct.pack('>4d', *self.quaternion[:4]))
 
@@ -60,7 +74,7 @@ class cartesian_pose_t(object):
     @staticmethod
     def _decode_one(buf):
         self = cartesian_pose_t()
-        self.utime = struct.unpack(">q", buf.read(8))[0]
+        self.utime, self.setpoint_utime = struct.unpack(">qq", buf.read(16))
         self.position = struct.unpack('>3d', buf.read(24))
         self.quaternion = struct.unpack('>4d', buf.read(32))
         return self
@@ -68,7 +82,7 @@ class cartesian_pose_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if cartesian_pose_t in parents: return 0
-        tmphash = (0xb22e6faeeb52a6dc) & 0xffffffffffffffff
+        tmphash = (0xcd905f2a71726c46) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,15 +13,25 @@ class wrench_t(object):
     the tool applies to the tissue, in the base frame, about the ball's centre.
     """
 
-    __slots__ = ["utime", "force", "torque"]
+    __slots__ = ["utime", "setpoint_utime", "force", "torque"]
 
-    __typenames__ = ["int64_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double"]
 
-    __dimensions__ = [None, [3], [3]]
+    __dimensions__ = [None, None, [3], [3]]
 
     def __init__(self):
         self.utime = 0
-        """ LCM Type: int64_t """
+        """
+        the robot's time of the measurement, us
+        LCM Type: int64_t
+        """
+
+        self.setpoint_utime = 0
+        """
+        as in cartesian_pose_t (measured_cp)
+        LCM Type: int64_t
+        """
+
         self.force = [ 0.0 for dim0 in range(3) ]
         """
         N
@@ -42,7 +52,7 @@ class wrench_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">q", self.utime))
+        buf.write(struct.pack(">qq", self.utime, self.setpoint_utime))
         buf.write(struct.pack('>3d', *self.force[:3]))
         buf.write(struct.pack('>3d', *self.torque[:3]))
 
@@ -59,7 +69,7 @@ class wrench_t(object):
     @staticmethod
     def _decode_one(buf):
         self = wrench_t()
-        self.utime = struct.unpack(">q", buf.read(8))[0]
+        self.utime, self.setpoint_utime = struct.unpack(">qq", buf.read(16))
         self.force = struct.unpack('>3d', buf.read(24))
         self.torque = struct.unpack('>3d', buf.read(24))
         return self
@@ -67,7 +77,7 @@ class wrench_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if wrench_t in parents: return 0
-        tmphash = (0x7b79b024e3751c5a) & 0xffffffffffffffff
+        tmphash = (0x951a711f7900b57) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
