@@ -312,3 +312,14 @@ def test_the_subprocess_robot_at_the_servo_level_gives_the_dynamic_session(servo
     assert link["faults"] == 0 and link["round_trips"] == link["updates"] > 1000
     assert s_hw["hardware"]["link_lost"] is None
     assert s_hw["map"]["rmse_N_per_m"] == pytest.approx(s_dyn["map"]["rmse_N_per_m"], rel=0.02)
+
+
+def test_the_latency_bound_of_the_force_loop_has_its_closed_forms():
+    from analysis.bench_servo import stable_gain
+
+    # z - 1 + g: |1 - g| < 1; z^2 - z + g: the roots' product g < 1;
+    # z^3 - z^2 + g: the golden ratio's inverse (a root on the unit circle).
+    assert stable_gain(0) == pytest.approx(2.0, abs=1e-9)
+    assert stable_gain(1) == pytest.approx(1.0, abs=1e-9)
+    assert stable_gain(2) == pytest.approx((np.sqrt(5.0) - 1.0) / 2.0, abs=1e-9)
+    assert all(stable_gain(d + 1) < stable_gain(d) for d in range(10))
