@@ -569,6 +569,22 @@ def cmd_run(args):
 
     if args.resume is not None:
         return _cmd_resume(args, resume_session)
+    robot_flags = [
+        flag
+        for flag, value in (
+            ("--lcm-url", args.lcm_url),
+            ("--level", args.level),
+            ("--clock", args.clock),
+        )
+        if value is not None
+    ]
+    if robot_flags and not args.hardware:
+        print(
+            f"palpate run: error: {', '.join(robot_flags)} only go with --hardware (probing "
+            "through a robot): add --hardware, or leave them out to simulate",
+            file=sys.stderr,
+        )
+        return 2
     if args.probes is not None:
         _warn_below_design(args.scenario, args.probes)
     return _run_and_print(

@@ -154,6 +154,11 @@ def run_session(
     if overrides:
         hardware = dataclasses.replace(scenario.hardware, **overrides)
         scenario = dataclasses.replace(scenario, hardware=hardware.validate())
+    if hardware_clock is not None and scenario.hardware.level != "servo":
+        raise ValueError(
+            f"a clock ({hardware_clock}) is the servo level's: the level is "
+            f"{scenario.hardware.level!r}; add --level servo, or leave the clock out"
+        )
     if gp_hyperparameters is not None:
         hyperparameters, output = gp_model(gp_hyperparameters)
         scenario = dataclasses.replace(

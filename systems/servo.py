@@ -318,16 +318,20 @@ class LcmServoInterface(LeafSystem):
                 fault = f"no {channel} {silent} (the limit is {1e3 * self._stale:g} ms)"
         force = np.linalg.norm(s.wrench[3:])
         over = bool(force > self._limit)  # NaN is not over
-        if over and not s.over_limit:
+        onset = over and not s.over_limit
+        s.over_limit = over
+        if onset:
             # Stopped at once; the reading goes on to the sequencer, which
             # flags the probe, and its retreat goes out once the hold is over.
             self._hold(s, t, f"|f| = {force:.2f} N passed the {self._limit:g} N limit")
             s.quiet_until = t + self._latch
-        s.over_limit = over
         if fault and not s.fault:
             self.faults.append((t, fault))
             s.t_fault = t
-            self._hold(s, t, fault)
+            if not onset:  # one command an update
+                self._hold(s, t, fault)
+        elif onset:
+            pass
         elif fault or t < s.quiet_until:
             if self.clock == "lockstep":
                 # Time goes on, held; a robot that has gone silent is not

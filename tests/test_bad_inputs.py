@@ -211,6 +211,20 @@ case(
     "leave out --strategy",
 )
 case("scenarios_unknown_name_in_file", ["scenarios", "{kit}/scenario.yaml:nobody"], "nobody")
+for flag, value in (("--lcm-url", "udpm://239.255.76.67:7667?ttl=0"), ("--level", "servo")):
+    case(
+        f"run_{flag.strip('-').replace('-', '_')}_without_hardware",
+        ["run", "silicone_artery", flag, value, "--out", "{tmp}/out"],
+        "only go with --hardware",
+    )
+case(
+    "run_clock_at_the_probe_level",
+    ["run", "silicone_artery", "--hardware", "--level", "probe", "--clock", "wall"]
+    + ["--out", "{tmp}/out"],
+    "the servo level's",
+)
+case("run_level_unknown", ["run", "silicone_artery", "--hardware", "--level", "joint"], "--level")
+case("robot_sim_clock_unknown", ["robot-sim", "silicone_artery", "--clock", "now"], "--clock")
 
 # -- probe logs that parse but are wrong ----------------------------------------
 
