@@ -971,7 +971,7 @@ def make_parser():
     run.add_argument(
         "--hardware",
         action="store_true",
-        help="probe through a robot on the scenario's LCM bus (its hardware.lcm_url) at "
+        help="probe through a robot on the scenario's LCM bus (its hardware.lcm) at "
         "its hardware.level: a real robot's bridge, or palpate robot-sim (README: The "
         "hardware interface)",
     )

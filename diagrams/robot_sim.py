@@ -60,11 +60,11 @@ def serve_probe_level(
     """Serve probe targets from the simulated robot until told to stop.
 
     Args:
-        scenario: A ``Scenario`` (its ``hardware.lcm_url`` is the bus unless
+        scenario: A ``Scenario`` (its ``hardware.lcm`` is the bus unless
             ``lcm_url`` is given).
         seed: The session's seed: the true pose's draw and the sensor noise,
             as ``MakePalpationStation`` with this seed would simulate them.
-        lcm_url: The LCM bus, or None for the scenario's.
+        lcm_url: The LCM bus's URL, or None for the scenario's bus.
         max_probes: Stop after answering this many distinct probes (None:
             never).
         idle_timeout_s: Stop after this long without a target (None: never).
@@ -84,7 +84,7 @@ def serve_probe_level(
     prober, _, _ = QuasistaticScenarioProber(scenario, mesh)
     # The prober's own noise generator, as its state in a station holds it.
     rng = np.random.default_rng(scenario.sensor.seed)
-    lcm = DrakeLcm(lcm_url or scenario.hardware.lcm_url)
+    lcm = DrakeLcm(_bus(scenario, lcm_url))
     inbox = []
     lcm.Subscribe(PROBE_TARGET, lambda data: inbox.append(data))
     holds = []  # the station's hold commands (a quasistatic probe is over when answered)
@@ -124,6 +124,12 @@ def serve_probe_level(
         if idle_timeout_s is not None and time.monotonic() - last_target > idle_timeout_s:
             break
     return len(answered)
+
+
+def _bus(scenario, lcm_url=None):
+    """The scenario's ``DrakeLcmParams``, on ``lcm_url`` if given."""
+    hardware = scenario.hardware
+    return (hardware if lcm_url is None else hardware.with_lcm_url(lcm_url)).lcm
 
 
 def _hold_reason(data):
@@ -365,7 +371,7 @@ def serve_servo_level(
 
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     scenario = SeededScenario(scenario, seed)
-    lcm = lcm or DrakeLcm(lcm_url or scenario.hardware.lcm_url)
+    lcm = lcm or DrakeLcm(_bus(scenario, lcm_url))
     diagram, bridge, feedforward, plant, robot, start = MakeServoRobot(
         scenario, mesh, lcm, clock, idle_timeout_s
     )

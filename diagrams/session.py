@@ -118,8 +118,8 @@ def run_session(
             (None: 127.0.0.1, this machine only; "*": every interface).
         overwrite: Replace an earlier session's probe log in ``out``
             (refused otherwise).
-        lcm_url: The robot's LCM bus for the hardware fidelity (None: the
-            scenario's ``hardware.lcm_url``).
+        lcm_url: The robot's LCM bus URL for the hardware fidelity (None:
+            the scenario's ``hardware.lcm``).
         hardware_level: The hardware interface's level, "probe" or "servo"
             (None: the scenario's ``hardware.level``).
         hardware_clock: The servo level's clock, "wall" or "lockstep" (None:
@@ -149,10 +149,12 @@ def run_session(
     from systems.estimation.registration import registration_note
 
     scenario = realize_pose(load_scenario(scenario_name), seed)
-    overrides = {"lcm_url": lcm_url, "level": hardware_level, "clock": hardware_clock}
+    overrides = {"level": hardware_level, "clock": hardware_clock}
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if overrides:
+    if overrides or lcm_url is not None:
         hardware = dataclasses.replace(scenario.hardware, **overrides)
+        if lcm_url is not None:
+            hardware = hardware.with_lcm_url(lcm_url)
         scenario = dataclasses.replace(scenario, hardware=hardware.validate())
     if hardware_clock is not None and scenario.hardware.level != "servo":
         raise ValueError(
@@ -463,7 +465,8 @@ def _hardware_summary(scenario, station):
     out = {
         "level": hw.level,
         "clock": hw.clock if hw.level == "servo" else None,
-        "lcm_url": hw.lcm_url,
+        "lcm_url": hw.lcm.lcm_url,
+        "lcm_channel_suffix": hw.lcm.channel_suffix,
         # The scores above are against the scenario's simulated truth: right
         # for palpate robot-sim; a real robot's organ has none to score by.
         "scored_against": "the scenario's simulated truth (palpate robot-sim); with a "

@@ -134,7 +134,8 @@ def MakePalpationStation(
             The estimator and the logger are the same, and the station's
             fidelity is "hardware".
         lcm: The ``DrakeLcmInterface`` to use with ``hardware`` (None: a
-            ``DrakeLcm`` on ``scenario.hardware.lcm_url``).
+            ``DrakeLcm`` on the scenario's ``hardware.lcm``, a
+            ``DrakeLcmParams``).
 
     Returns:
         PalpationStation.
@@ -319,7 +320,7 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None):
 
     hw = scenario.hardware.validate()
     if lcm is None:
-        lcm = DrakeLcm(hw.lcm_url)
+        lcm = DrakeLcm(hw.lcm)
     if hw.level == "servo":
         return _make_servo(scenario, mesh, estimator, log_path, lcm, config)
     prober = LcmProbeClient(

@@ -21,6 +21,7 @@ import trimesh
 from pydrake.common import RandomGenerator
 from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.lcm import DrakeLcmParams
 from pydrake.multibody.plant import MultibodyPlantConfig
 
 from models import organs
@@ -119,9 +120,12 @@ class SensorConfig:
 class HardwareConfig:
     """How the station reaches a real robot (``palpate run --hardware``)."""
 
-    # The robot's LCM bus (Drake's default URL with ttl=0: multicast that
-    # stays on this machine; a real robot's bus names its interface).
-    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    # The robot's LCM bus, as Drake's hardware stations name one: its URL
+    # (Drake's default with ttl=0: multicast that stays on this machine; a
+    # real robot's bus names its interface) and a channel suffix.
+    lcm: DrakeLcmParams = field(
+        default_factory=lambda: DrakeLcmParams(lcm_url="udpm://239.255.76.67:7667?ttl=0")
+    )
     # The interface level: probe (the robot's controller carries out the
     # paper's four steps and answers each target with a record) or servo
     # (the station's sequencer and force controller send Cartesian
@@ -143,6 +147,19 @@ class HardwareConfig:
     # in lockstep.
     stale_s: typing.Optional[float] = None  # noqa: UP045 (Drake's YAML reads Optional)
 
+    @property
+    def lcm_url(self):
+        return self.lcm.lcm_url
+
+    def with_lcm_url(self, lcm_url):
+        """This configuration on another bus URL (the channel suffix kept)."""
+        bus = DrakeLcmParams(
+            lcm_url=lcm_url,
+            channel_suffix=self.lcm.channel_suffix,
+            defer_initialization=self.lcm.defer_initialization,
+        )
+        return dataclasses.replace(self, lcm=bus)
+
     def stale_limit_s(self):
         """The stale limit in force (``stale_s``, or the clock's default)."""
         if self.stale_s is not None:
@@ -162,8 +179,8 @@ class HardwareConfig:
             raise ValueError(
                 f"{label}.clock: {self.clock!r} is not one of {', '.join(SERVO_CLOCKS)}"
             )
-        if not self.lcm_url:
-            raise ValueError(f"{label}.lcm_url: give the robot's LCM bus (e.g. udpm://...)")
+        if not self.lcm.lcm_url:
+            raise ValueError(f"{label}.lcm.lcm_url: give the robot's LCM bus (e.g. udpm://...)")
         return self
 
 

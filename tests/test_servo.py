@@ -323,3 +323,29 @@ def test_the_latency_bound_of_the_force_loop_has_its_closed_forms():
     assert stable_gain(1) == pytest.approx(1.0, abs=1e-9)
     assert stable_gain(2) == pytest.approx((np.sqrt(5.0) - 1.0) / 2.0, abs=1e-9)
     assert all(stable_gain(d + 1) < stable_gain(d) for d in range(10))
+
+
+def test_a_scenario_names_its_robot_bus_as_drake_lcm_params():
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.lcm import DrakeLcm
+
+    from models.scenarios import HardwareConfig
+
+    text = """\
+lcm: { lcm_url: "memq://", channel_suffix: "_LAB1" }
+level: servo
+clock: lockstep
+"""
+    hardware = yaml_load_typed(schema=HardwareConfig, data=text).validate()
+    assert (hardware.level, hardware.clock, hardware.stale_limit_s()) == ("servo", "lockstep", 2.0)
+    assert DrakeLcm(hardware.lcm).get_lcm_url() == "memq://"
+    moved = hardware.with_lcm_url("udpm://239.255.76.67:7668?ttl=0")
+    assert (moved.lcm_url, moved.lcm.channel_suffix) == (
+        "udpm://239.255.76.67:7668?ttl=0",
+        "_LAB1",
+    )
+    assert HardwareConfig().lcm_url == "udpm://239.255.76.67:7667?ttl=0"  # stays on this machine
+    with pytest.raises(ValueError, match="hardware.clock: 'now' is not one of wall, lockstep"):
+        dataclasses.replace(hardware, clock="now").validate()
+    with pytest.raises(ValueError, match="hardware.stale_s: 0.0 must be positive"):
+        dataclasses.replace(hardware, stale_s=0.0).validate()
