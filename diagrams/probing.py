@@ -419,27 +419,65 @@ def run_probes(probing, n_probes, start=None, time_limit=None, prepare=None):
         the simulator and its context: SceneGraph copies the tissue's
         hydroelastic geometry) and ``advance_s`` (the probing itself).
     """
-    t0 = time.perf_counter()
-    simulator = Simulator(probing.diagram)
-    context = simulator.get_mutable_context()
-    probing.extra["root_context"] = context
-    probing.diagram.GetInputPort("robot.feedforward_force").FixValue(
-        context, probing.extra["gravity_feedforward"]
+
+    def setup(context):
+        probing.diagram.GetInputPort("robot.feedforward_force").FixValue(
+            context, probing.extra["gravity_feedforward"]
+        )
+        p = start
+        if p is None:
+            p = np.array([0.0, 0.0, probing.config.safe_height_m])
+        plant_context = probing.plant.GetMyMutableContextFromRoot(context)
+        probing.plant.SetPositions(plant_context, probing.robot, p)
+        probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), p)
+
+    return simulate_until_budget(
+        probing.diagram,
+        probing.logger,
+        probing.extra,
+        n_probes,
+        lambda remaining: time_limit or remaining * (probing.config.time_limit_s + 2.0),
+        setup=setup,
+        prepare=prepare,
     )
-    plant_context = probing.plant.GetMyMutableContextFromRoot(context)
-    if start is None:
-        start = np.array([0.0, 0.0, probing.config.safe_height_m])
-    probing.plant.SetPositions(plant_context, probing.robot, start)
-    probing.controller.set_position(probing.controller.GetMyMutableContextFromRoot(context), start)
+
+
+def simulate_until_budget(
+    diagram, logger, extra, n_probes, horizon, setup=None, prepare=None, monitor=None
+):
+    """Simulate a station's diagram until ``n_probes`` probes are logged.
+
+    Args:
+        diagram: The station's diagram (with ``budget_monitor``'s ports).
+        logger: Its ProbeRecordLogger.
+        extra: A dict that gets ``root_context``, ``setup_s`` (creating the
+            simulator and its context) and ``advance_s`` (the probing).
+        n_probes: The probe budget (a resumed session's included).
+        horizon: ``horizon(remaining probes)``: the simulated time to allow, s.
+        setup: Called with the root context first (initial positions, fixed
+            inputs).
+        prepare: Called with the root context next (a resumed session's state).
+        monitor: ``monitor(budget)`` -> the simulator's monitor, wrapping the
+            budget's (None: the budget's).
+
+    Returns:
+        (records, simulator).
+    """
+    t0 = time.perf_counter()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    extra["root_context"] = context
+    if setup is not None:
+        setup(context)
     if prepare is not None:
         prepare(context)
-    remaining = max(n_probes - len(probing.logger.records(context)), 0)
-    simulator.set_monitor(budget_monitor(probing.diagram, n_probes))
-    limit = time_limit or remaining * (probing.config.time_limit_s + 2.0)
+    remaining = max(n_probes - len(logger.records(context)), 0)
+    budget = budget_monitor(diagram, n_probes)
+    simulator.set_monitor(budget if monitor is None else monitor(budget))
     simulator.Initialize()
     t1 = time.perf_counter()
-    simulator.AdvanceTo(context.get_time() + limit)
-    probing.extra["setup_s"] = t1 - t0
-    probing.extra["advance_s"] = time.perf_counter() - t1
-    probing.logger.close()
-    return probing.logger.records(context), simulator
+    simulator.AdvanceTo(context.get_time() + horizon(remaining))
+    extra["setup_s"] = t1 - t0
+    extra["advance_s"] = time.perf_counter() - t1
+    logger.close()
+    return logger.records(context), simulator

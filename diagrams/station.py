@@ -15,11 +15,9 @@ The simulation ends when the probe budget is spent (a monitor).
 """
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from diagrams.probing import (
@@ -28,9 +26,9 @@ from diagrams.probing import (
     ExportStationPorts,
     MakeProbingDiagram,
     ProbeRecordLogger,
-    budget_monitor,
     run_probes,
     scenario_probing_config,
+    simulate_until_budget,
 )
 from diagrams.static_probe import StaticProbe
 from models.cad import cad_model
@@ -451,25 +449,16 @@ def RunPalpation(station, n_probes, on_record=None, on_checkpoint=None, resume=N
     elif station.extra.get("level") == "servo":
         records, simulator = _run_servo(station, n_probes, prepare)
     else:
-        t0 = time.perf_counter()
-        simulator = Simulator(station.diagram)
-        context = simulator.get_mutable_context()
-        station.extra["root_context"] = context
-        if prepare is not None:
-            prepare(context)
-        remaining = n_probes - len(station.logger.records(context))
-        simulator.set_monitor(budget_monitor(station.diagram, n_probes))
-        simulator.Initialize()
-        t1 = time.perf_counter()
         # A probe per prober period, and an extra period where a probe
         # waits for its predecessor's record to be taken in.
-        simulator.AdvanceTo(
-            context.get_time() + 2 * (max(remaining, 0) + 2) * QUASISTATIC_PERIOD_S
+        records, simulator = simulate_until_budget(
+            station.diagram,
+            station.logger,
+            station.extra,
+            n_probes,
+            lambda remaining: 2 * (remaining + 2) * QUASISTATIC_PERIOD_S,
+            prepare=prepare,
         )
-        station.extra["setup_s"] = t1 - t0
-        station.extra["advance_s"] = time.perf_counter() - t1
-        station.logger.close()
-        records = station.logger.records(context)
     estimate = None
     if station.estimator is not None:
         estimate = dict(
@@ -487,36 +476,35 @@ def _run_servo(station, n_probes, prepare):
     """Simulate the servo level's station in wall time until the budget is
     spent or the robot's link is lost (``station.extra["link_lost"]`` says
     why; the records so far are logged)."""
-    t0 = time.perf_counter()
-    simulator = Simulator(station.diagram)
-    context = simulator.get_mutable_context()
-    station.extra["root_context"] = context
-    if prepare is not None:
-        prepare(context)
     link, controller = station.extra["link"], station.extra["controller"]
-    # The controller starts where the robot is (RobotLinkError if none).
-    p = link.WaitForRobot(link.GetMyMutableContextFromRoot(context))
-    controller.set_position(controller.GetMyMutableContextFromRoot(context), p)
-    budget = budget_monitor(station.diagram, n_probes)
     station.extra["link_lost"] = ""
 
-    def monitor(root):
-        lost = link.lost(link.GetMyContextFromRoot(root))
-        if lost:
-            station.extra["link_lost"] = lost
-            return EventStatus.ReachedTermination(station.diagram, lost)
-        return budget(root)
+    def setup(context):
+        # The controller starts where the robot is (RobotLinkError if none).
+        p = link.WaitForRobot(link.GetMyMutableContextFromRoot(context))
+        controller.set_position(controller.GetMyMutableContextFromRoot(context), p)
 
-    simulator.set_monitor(monitor)
-    remaining = max(n_probes - len(station.logger.records(context)), 0)
-    limit = remaining * (station.extra["config"].time_limit_s + 2.0)
-    simulator.Initialize()
-    t1 = time.perf_counter()
-    simulator.AdvanceTo(context.get_time() + limit)
-    station.extra["setup_s"] = t1 - t0
-    station.extra["advance_s"] = time.perf_counter() - t1
-    station.logger.close()
-    return station.logger.records(context), simulator
+    def monitor(budget):
+        def check(root):
+            lost = link.lost(link.GetMyContextFromRoot(root))
+            if lost:
+                station.extra["link_lost"] = lost
+                return EventStatus.ReachedTermination(station.diagram, lost)
+            return budget(root)
+
+        return check
+
+    limit = station.extra["config"].time_limit_s + 2.0
+    return simulate_until_budget(
+        station.diagram,
+        station.logger,
+        station.extra,
+        n_probes,
+        lambda remaining: remaining * limit,
+        setup=setup,
+        prepare=prepare,
+        monitor=monitor,
+    )
 
 
 def _checkpoint(station, record):

@@ -107,6 +107,8 @@ class _LinkState:
         self.utime_cf = -1
         self.echo_cp = -1  # the setpoint utime the latest measurement echoes
         self.echo_cf = -1
+        self.last_utime = -1  # the last command sent
+        self.last_sent = -np.inf  # the wall time of the oldest one unanswered
         self.fault = ""  # why the link is unsound now ("" when sound)
         self.latched = ("", -np.inf)  # a one-off fault and until when it is told
         self.pending = ""  # a one-off fault found while waiting, for the next update
@@ -131,7 +133,7 @@ class LcmServoInterface(LeafSystem):
         lcm: A ``DrakeLcmInterface`` on the robot's bus.
         period: The control period, s (the controller's).
         stale_s: A measured stream silent this long (wall time) is a fault,
-            s; in lockstep, the longest wait for the answer to a command.
+            s; in lockstep, a command unanswered this long.
         force_limit_N: A measured force above this is held on at once, N.
         timeout_s: A link faulted this long is lost (``lost``), s.
         connect_timeout_s: Wall time ``WaitForRobot`` waits, s.
@@ -311,11 +313,7 @@ class LcmServoInterface(LeafSystem):
         robot = self._robot
         if not fault and robot is not None and robot.state == "fault":
             fault = f"the robot reports a fault: {robot.fault or 'no reason given'}"
-        now = time.monotonic()
-        for channel, wall in ((MEASURED_CP, s.wall_cp), (MEASURED_CF, s.wall_cf)):
-            if not fault and now - wall > self._stale:
-                silent = "yet" if wall == -np.inf else f"for {1e3 * (now - wall):.0f} ms"
-                fault = f"no {channel} {silent} (the limit is {1e3 * self._stale:g} ms)"
+        fault = fault or self._stale_fault(s)
         force = np.linalg.norm(s.wrench[3:])
         over = bool(force > self._limit)  # NaN is not over
         onset = over and not s.over_limit
@@ -349,6 +347,28 @@ class LcmServoInterface(LeafSystem):
         if fault or t < s.quiet_until:
             s.resume = True
 
+    def _stale_fault(self, s):
+        """Why a measured stream is stale, or "". On the wall clock: silent
+        for ``stale_s``. In lockstep: the last command unanswered for
+        ``stale_s`` (the station's own work between updates, such as the
+        estimator's after a probe, is not the robot's silence)."""
+        now = time.monotonic()
+        limit = f"(the limit is {1e3 * self._stale:g} ms)"
+        for channel, wall, echo in (
+            (MEASURED_CP, s.wall_cp, s.echo_cp),
+            (MEASURED_CF, s.wall_cf, s.echo_cf),
+        ):
+            if self.clock == "lockstep":
+                if echo < s.last_utime and now - s.last_sent > self._stale:
+                    waited = 1e3 * (now - s.last_sent)
+                    return (
+                        f"no {channel} answering the commands of the last {waited:.0f} ms {limit}"
+                    )
+            elif now - wall > self._stale:
+                silent = "yet" if wall == -np.inf else f"for {1e3 * (now - wall):.0f} ms"
+                return f"no {channel} {silent} {limit}"
+        return ""
+
     def _hold(self, s, t, reason, told=True, wait_s=None):
         msg = hold_message(reason, t)
         self._lcm.Publish(HOLD, msg.encode())
@@ -370,7 +390,11 @@ class LcmServoInterface(LeafSystem):
     def _await(self, s, utime, wait_s=None):
         """Note when a command went out; in lockstep, wait (up to ``wait_s``,
         default ``stale_s``, wall time) for the measurements that echo it."""
-        self._sent[utime] = time.monotonic()
+        now = time.monotonic()
+        if min(s.echo_cp, s.echo_cf) >= s.last_utime:
+            s.last_sent = now  # the oldest command still unanswered went out now
+        self._sent[utime] = now
+        s.last_utime = utime
         while len(self._sent) > 1000:  # commands the robot never echoed
             self._sent.popitem(last=False)
         if self.clock != "lockstep":

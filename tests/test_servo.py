@@ -132,6 +132,17 @@ def test_the_loop_over_the_wire_measures_the_spring_it_presses():
     assert robot.holds == []
 
 
+def test_in_lockstep_the_stations_own_work_is_not_the_robots_silence():
+    # The estimator's work after a probe can take longer than the stale
+    # limit (0.2 s here); the robot has answered every command meanwhile.
+    from diagrams.station import RunPalpation
+
+    station, robot, _ = spring_station()
+    records, _, _ = RunPalpation(station, 2, on_record=lambda record, context: time.sleep(0.5))
+    assert [r.status for r in records] == ["ok", "ok"]
+    assert station.extra["link"].faults == [] and robot.holds == []
+
+
 def _silent_after(n):
     def fault(robot):
         robot.silent = robot.n >= n
@@ -173,7 +184,7 @@ def _garbled(n):
         (_reports_fault(150), "the robot link: the robot reports a fault: e-stop pressed", True),
         (_out_of_order(150), f"the robot link: {MEASURED_CP} out of order", False),
         (_garbled(150), f"the robot link: a message on {MEASURED_CF} is not a wrench_t", False),
-        (_silent_after(150), f"the robot link: no {MEASURED_CP} for", True),
+        (_silent_after(150), f"the robot link: no {MEASURED_CP} answering the commands", True),
     ],
     ids=["robot fault", "out of order", "garbled", "silent"],
 )
