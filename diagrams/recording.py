@@ -24,6 +24,8 @@ MAP_PATH = "/palpation/stiffness_map"
 # visual "organ_visual"): hidden when the map is shown on the same surface.
 ORGAN_VISUAL_PATH = "/drake/visualizer/organ_visual"
 PROBES_PATH = "/palpation/probes"
+# A hardware session's probe, where the robot's readings put it.
+ROBOT_PROBE_PATH = "/palpation/robot_probe"
 _GRAY = np.array([0.75, 0.72, 0.70])
 
 
@@ -97,6 +99,43 @@ def draw_probes(meshcat, points, values, vmin, vmax, radius=0.5e-3, path=PROBES_
     for k, (p, rgb) in enumerate(zip(points, stiffness_colours(values, vmin, vmax), strict=True)):
         meshcat.SetObject(f"{path}/{k}", Sphere(radius), Rgba(*rgb, 1.0))
         meshcat.SetTransform(f"{path}/{k}", RigidTransform(np.asarray(p, dtype=float)))
+
+
+def AddRobotProbeView(builder, meshcat, radius, position=None, record=None, period=0.05):
+    """Draw a hardware session's probe (the station has no plant to draw):
+    the ball at the measured position (the servo level's ``position``
+    output port), or at each probe's zero-force touch (the probe level's
+    ``probe_record`` output port), into the recording at the simulated
+    time. Returns the system."""
+    from pydrake.common.value import Value
+    from pydrake.systems.framework import EventStatus, LeafSystem
+
+    class RobotProbeView(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self._position = self._record = None
+            if position is not None:
+                self._position = self.DeclareVectorInputPort("position", 3)
+            else:
+                self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
+            meshcat.SetObject(ROBOT_PROBE_PATH, Sphere(radius), Rgba(0.85, 0.55, 0.2, 1.0))
+            self.DeclarePeriodicPublishEvent(period, 0.0, self.Draw)
+
+        def Draw(self, context):
+            if self._position is not None:
+                p = np.asarray(self._position.Eval(context), dtype=float)
+            else:
+                rec = self._record.Eval(context)
+                p = np.full(3, np.nan) if rec is None else rec.contact_point + radius * rec.normal
+            if np.all(np.isfinite(p)):
+                meshcat.SetTransform(
+                    ROBOT_PROBE_PATH, RigidTransform(p), time_in_recording=context.get_time()
+                )
+            return EventStatus.Succeeded()
+
+    view = builder.AddNamedSystem("robot_probe_view", RobotProbeView())
+    builder.Connect(position if position is not None else record, view.get_input_port(0))
+    return view
 
 
 def look_at_organ(meshcat, target, distance=0.17):

@@ -143,7 +143,7 @@ class _BridgeState:
     def __init__(self, start):
         self.setpoint = np.asarray(start, dtype=float).copy()
         self.velocity = np.zeros(3)
-        self.setpoint_utime = 0  # the last servo_cp taken
+        self.setpoint_utime = -1  # the last servo_cp taken
         self.hold_utime = -1  # servo_cp at or before a hold's time is not taken
         self.holding = False
 
@@ -246,18 +246,18 @@ class ServoRobotBridge(LeafSystem):
             self.pacer.pace(t)
             self._publish(t, p, w, s)
             self._lcm.HandleSubscriptions(0)
-        else:
-            self._publish(t, p, w, s)
-            if not self._await_command(t, p, w, s):
-                self.stopped = True
-                return
-        self._take(s, p)
+            self._take(s, p)
+        elif not self._await_command(t, p, w, s):
+            self.stopped = True
 
     def _await_command(self, t, p, w, s):
-        """Lockstep: wait for the station's next command, saying again what
-        the robot measures while it waits (the station may be starting)."""
+        """Lockstep: say what the robot measures and wait for the station's
+        next command (a repeat of the last, sent again in case it was lost,
+        is not one), saying it again while it waits (the station may be
+        starting). Returns False when idle for too long."""
+        self._publish(t, p, w, s)
         said = time.monotonic()
-        while not (self._setpoints or self._holds):
+        while not self._take(s, p):
             self._lcm.HandleSubscriptions(10)
             now = time.monotonic()
             if now - said >= STATUS_PERIOD_S:
@@ -271,14 +271,20 @@ class ServoRobotBridge(LeafSystem):
         return True
 
     def _take(self, s, p):
+        """Take the commands the bus delivered; returns whether one was new."""
+        taken = False
         for data in self._holds:
             try:
-                s.hold_utime = max(s.hold_utime, hold_t.decode(data).utime)
+                utime = hold_t.decode(data).utime
             except Exception:  # still a hold: the station asked to stop
-                s.hold_utime = max(s.hold_utime, s.setpoint_utime)
+                utime = max(s.hold_utime, s.setpoint_utime) + 1
+            if utime <= max(s.hold_utime, s.setpoint_utime):
+                continue  # a repeat, or older than what was taken
+            s.hold_utime = utime
             s.holding = True
             s.setpoint, s.velocity = p.copy(), np.zeros(3)
             self.last_command_wall = time.monotonic()
+            taken = True
         self._holds.clear()
         newest = None
         for data in self._setpoints:
@@ -296,10 +302,12 @@ class ServoRobotBridge(LeafSystem):
         self._setpoints.clear()
         if newest is not None:
             target = np.asarray(newest.position, dtype=float)
-            dt = (newest.utime - s.setpoint_utime) * 1e-6 if s.setpoint_utime else self._h
+            dt = (newest.utime - s.setpoint_utime) * 1e-6 if s.setpoint_utime >= 0 else self._h
             s.velocity = np.zeros(3) if s.holding else (target - s.setpoint) / max(dt, self._h)
             s.setpoint, s.setpoint_utime, s.holding = target, newest.utime, False
             self.last_command_wall = time.monotonic()
+            taken = True
+        return taken
 
 
 def MakeServoRobot(scenario, mesh, lcm, clock="lockstep", idle_timeout_s=None):

@@ -190,11 +190,6 @@ def run_session(
         "hardware_clock": hardware_clock,
     }
     meshcat = None
-    if meshcat_html and fidelity == "hardware":
-        raise ValueError(
-            "a meshcat recording of a hardware session is not drawn yet (the station has "
-            "no plant to draw, only the robot's readings): leave out --meshcat-html"
-        )
     if meshcat_html:  # first: a host it cannot listen on stops the run before it writes
         from diagrams.recording import DEFAULT_MESHCAT_HOST, look_at_organ, make_meshcat
         from models.scenarios import X_WC

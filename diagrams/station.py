@@ -163,7 +163,7 @@ def MakePalpationStation(
         probe_radius=scenario.probe.radius_m,
     )
     if hardware or fidelity == "hardware":
-        return _make_hardware(scenario, mesh, estimator, log_path, lcm, config)
+        return _make_hardware(scenario, mesh, estimator, log_path, lcm, config, meshcat)
     return MakeProbingStation(
         scenario,
         estimator,
@@ -277,14 +277,17 @@ def QuasistaticScenarioProber(scenario, mesh, config=None, probe=None, meshcat=N
     return prober, probe, config
 
 
-def _station_diagram(prober, targets, log_path, name):
+def _station_diagram(prober, targets, log_path, name, add=None):
     """A station's diagram around a prober with the quasistatic prober's ports
     (one probe per update): the targets' source and the logger wired to it,
-    the signals exported. Returns (diagram, the target system, the logger)."""
+    the signals exported; ``add(builder)`` adds more. Returns (diagram, the
+    target system, the logger)."""
     builder = DiagramBuilder()
     builder.AddNamedSystem("prober", prober)
     plan, logger = AddPlanAndLogger(builder, prober, targets, ESTIMATOR_PERIOD_S, log_path)
     ExportStationPorts(builder, prober, plan, logger)
+    if add is not None:
+        add(builder)
     diagram = builder.Build()
     diagram.set_name(name)
     return diagram, plan, logger
@@ -311,7 +314,7 @@ def _make_quasistatic(scenario, mesh, targets, estimator, config, log_path, mesh
     return station
 
 
-def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None):
+def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None, meshcat=None):
     from pydrake.lcm import DrakeLcm
 
     from systems.hardware import LcmProbeClient
@@ -320,12 +323,20 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None):
     if lcm is None:
         lcm = DrakeLcm(hw.lcm)
     if hw.level == "servo":
-        return _make_servo(scenario, mesh, estimator, log_path, lcm, config)
+        return _make_servo(scenario, mesh, estimator, log_path, lcm, config, meshcat)
     prober = LcmProbeClient(
         lcm, QUASISTATIC_PERIOD_S, timeout_s=hw.timeout_s, probe_radius=scenario.probe.radius_m
     )
+
+    def view(builder):
+        if meshcat is not None:
+            from diagrams.recording import AddRobotProbeView
+
+            r = scenario.probe.radius_m
+            AddRobotProbeView(builder, meshcat, r, record=prober.GetOutputPort("probe_record"))
+
     diagram, plan, logger = _station_diagram(
-        prober, estimator, log_path, "palpation_station_hardware"
+        prober, estimator, log_path, "palpation_station_hardware", add=view
     )
     station = PalpationStation(diagram, "hardware", scenario, mesh, estimator, logger, prober)
     station.extra["lcm"] = lcm  # the bus outlives the build
@@ -333,7 +344,7 @@ def _make_hardware(scenario, mesh, estimator, log_path, lcm, config=None):
     return station
 
 
-def _make_servo(scenario, mesh, estimator, log_path, lcm, config=None):
+def _make_servo(scenario, mesh, estimator, log_path, lcm, config=None, meshcat=None):
     """The servo level's station: the sequencer and the force controller on
     the robot's measured pose and wrench over LCM (``LcmServoInterface``).
     ``estimator`` is the PalpationEstimator or, as for ``MakeProbingStation``,
@@ -366,6 +377,11 @@ def _make_servo(scenario, mesh, estimator, log_path, lcm, config=None):
     )
     builder.Connect(link.GetOutputPort("link_fault"), sequencer.GetInputPort("link_fault"))
     builder.Connect(controller.GetOutputPort("desired_state"), link.GetInputPort("desired_state"))
+    if meshcat is not None:
+        from diagrams.recording import AddRobotProbeView
+
+        r = scenario.probe.radius_m
+        AddRobotProbeView(builder, meshcat, r, position=link.GetOutputPort("position"))
     ExportStationPorts(builder, sequencer, plan, logger)
     diagram = builder.Build()
     diagram.set_name("palpation_station_hardware_servo")

@@ -56,6 +56,9 @@ from systems.lcm_messages import (
     wrench_t,
 )
 
+# In lockstep, a command unanswered this long is sent again, s.
+RESEND_S = 0.1
+
 
 class RealtimePacer:
     """Holds a periodic loop to the wall clock, handling an LCM bus while it waits.
@@ -371,7 +374,8 @@ class LcmServoInterface(LeafSystem):
 
     def _hold(self, s, t, reason, told=True, wait_s=None):
         msg = hold_message(reason, t)
-        self._lcm.Publish(HOLD, msg.encode())
+        self._last_command = (HOLD, msg.encode())
+        self._lcm.Publish(*self._last_command)
         if told:
             self.holds.append((t, reason))
         self._await(s, msg.utime, wait_s)
@@ -384,7 +388,8 @@ class LcmServoInterface(LeafSystem):
         norm, most = np.linalg.norm(step), self._max_speed * self._period
         s.sent = desired if norm <= most or not np.isfinite(norm) else s.sent + step * most / norm
         msg = pose_message(s.sent, t)
-        self._lcm.Publish(SERVO_CP, msg.encode())
+        self._last_command = (SERVO_CP, msg.encode())
+        self._lcm.Publish(*self._last_command)
         self._await(s, msg.utime)
 
     def _await(self, s, utime, wait_s=None):
@@ -400,10 +405,17 @@ class LcmServoInterface(LeafSystem):
         if self.clock != "lockstep":
             return
         deadline = time.monotonic() + (self._stale if wait_s is None else wait_s)
+        resend = time.monotonic() + RESEND_S
         while not (s.echo_cp >= utime and s.echo_cf >= utime):
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if remaining <= 0:
                 return  # the next update finds the streams stale
+            if now > resend:
+                # A lost datagram would stop the lockstep: say it again (the
+                # robot takes a repeat of what it has taken as nothing).
+                self._lcm.Publish(*self._last_command)
+                resend = now + RESEND_S
             self._lcm.HandleSubscriptions(max(1, min(10, int(remaining * 1e3))))
             one_off = self._take_in(s)
             if one_off:

@@ -223,12 +223,6 @@ case(
     + ["--out", "{tmp}/out"],
     "the servo level's",
 )
-case(
-    "run_hardware_recording",
-    ["run", "silicone_artery", "--hardware", "--meshcat-html", "{tmp}/r.html"]
-    + ["--out", "{tmp}/out"],
-    "leave out --meshcat-html",
-)
 case("run_level_unknown", ["run", "silicone_artery", "--hardware", "--level", "joint"], "--level")
 case("robot_sim_clock_unknown", ["robot-sim", "silicone_artery", "--clock", "now"], "--clock")
 

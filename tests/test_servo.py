@@ -80,7 +80,9 @@ class SpringRobot:
             self.answer()
 
 
-def spring_station(fault=None, k=K_TOY, timeout_s=30.0, targets=((0.0, 0.0), (0.01, 0.005))):
+def spring_station(
+    fault=None, k=K_TOY, timeout_s=30.0, targets=((0.0, 0.0), (0.01, 0.005)), meshcat=None
+):
     from pydrake.lcm import DrakeLcm
 
     from diagrams.probing import safe_height
@@ -96,7 +98,7 @@ def spring_station(fault=None, k=K_TOY, timeout_s=30.0, targets=((0.0, 0.0), (0.
     lcm = DrakeLcm("memq://")
     height, r = safe_height(scenario, mesh), scenario.probe.radius_m
     top = height - r - 5e-3  # the spring's top: 5 mm under the safe height's ball
-    station = _make_servo(scenario, mesh, np.array(targets), None, lcm)
+    station = _make_servo(scenario, mesh, np.array(targets), None, lcm, meshcat=meshcat)
     robot = SpringRobot(lcm, [0.0, 0.0, height], top, r, k=k, fault=fault)
     robot.answer()  # the robot is heard from before the station starts
     return station, robot, top
@@ -141,6 +143,43 @@ def test_in_lockstep_the_stations_own_work_is_not_the_robots_silence():
     records, _, _ = RunPalpation(station, 2, on_record=lambda record, context: time.sleep(0.5))
     assert [r.status for r in records] == ["ok", "ok"]
     assert station.extra["link"].faults == [] and robot.holds == []
+
+
+def test_a_lost_command_is_sent_again_and_the_lockstep_goes_on():
+    def drop_one(robot):
+        robot.silent = robot.n == 150  # this command's datagram is "lost"
+
+    station, robot, _ = spring_station(fault=drop_one)
+    records, _ = run(station, 2)
+    assert [r.status for r in records] == ["ok", "ok"]
+    assert station.extra["link"].faults == [] and robot.holds == []
+
+
+def test_a_hardware_session_draws_the_probe_where_the_robot_reads_it():
+    from diagrams.recording import ROBOT_PROBE_PATH
+
+    class Drawing:
+        """What a recording would hold: the probe's transforms and their times."""
+
+        def __init__(self):
+            self.objects, self.frames = [], []
+
+        def SetObject(self, path, shape, rgba):
+            self.objects.append(path)
+
+        def SetTransform(self, path, X, time_in_recording=None):
+            self.frames.append((path, time_in_recording, X.translation().copy()))
+
+    drawing = Drawing()
+    station, robot, top = spring_station(targets=((0.0, 0.0),), meshcat=drawing)
+    run(station, 1)
+    assert drawing.objects == [ROBOT_PROBE_PATH]
+    paths, times, points = zip(*drawing.frames, strict=True)
+    assert set(paths) == {ROBOT_PROBE_PATH} and len(times) >= 5
+    assert np.all(np.diff(times) > 0)  # frames at the simulated time, in order
+    # The ball goes down to the spring and presses it by up to the 3 mm of steps.
+    lowest = min(p[2] for p in points)
+    assert top + robot.r - 3.1e-3 < lowest < top + robot.r
 
 
 def _silent_after(n):
@@ -290,7 +329,8 @@ def servo_sessions(tmp_path_factory):
         common = ["run", "multimodal", "--probes", str(PROBES), "--seed", "1"]
         common += ["--strategy", "ei"]
         hw = ["--hardware", "--level", "servo", "--clock", "lockstep", "--lcm-url", url]
-        assert main([*common, *hw, "--out", str(base / "hw")]) == 0
+        html = str(base / "hw" / "recording.html")
+        assert main([*common, *hw, "--out", str(base / "hw"), "--meshcat-html", html]) == 0
         assert main([*common, "--out", str(base / "dyn")]) == 0
     finally:
         _, err = robot.communicate(timeout=120)
@@ -322,6 +362,10 @@ def test_the_subprocess_robot_at_the_servo_level_gives_the_dynamic_session(servo
     link = s_hw["hardware"]["link"]
     assert link["faults"] == 0 and link["round_trips"] == link["updates"] > 1000
     assert s_hw["hardware"]["link_lost"] is None
+    # The recording draws the probe where the robot's readings put it, then
+    # the map on the registered organ, as a simulated session's does.
+    html = (base / "hw" / "recording.html").read_text()
+    assert s_hw["recording_bytes"] == len(html.encode()) > 1_000_000
     assert s_hw["map"]["rmse_N_per_m"] == pytest.approx(s_dyn["map"]["rmse_N_per_m"], rel=0.02)
 
 
