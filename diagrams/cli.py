@@ -688,12 +688,21 @@ def _cmd_resume(args, resume_session):
     )
 
 
+def _fidelity_label(summary):
+    """The run's fidelity as its line says it: a hardware session's level too."""
+    hardware = summary.get("hardware")
+    if hardware is None:
+        return summary["fidelity"]
+    return f"hardware, {hardware['level']} level"
+
+
 def _print_run(args, summary, outputs):
     rms = summary["registration_rms_mm"]
     m = summary["map"]
     t = summary["timings_s"]
     print(
-        f"{args.scenario} ({args.fidelity}): {summary['probes']} probes ({summary['strategy']}, "
+        f"{args.scenario} ({_fidelity_label(summary)}): {summary['probes']} probes "
+        f"({summary['strategy']}, "
         f"seed {args.seed}) in {t['simulate']:.1f} s ({t['per_probe']:.2f} s a probe): "
         "registration RMS "
         + (f"{rms:.3f} mm" if rms is not None else "n/a")
