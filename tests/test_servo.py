@@ -306,7 +306,7 @@ def test_the_measured_messages_are_checked_and_turned_into_the_sensors_readings(
         wrench_from_message(msg)
 
 
-PROBES = 3
+PROBES = 20
 
 
 @pytest.fixture(scope="module")
@@ -360,13 +360,19 @@ def test_the_subprocess_robot_at_the_servo_level_gives_the_dynamic_session(servo
     s_hw, s_dyn = summaries["hw"], summaries["dyn"]
     assert s_hw["fidelity"] == "hardware" and s_hw["hardware"]["level"] == "servo"
     link = s_hw["hardware"]["link"]
-    assert link["faults"] == 0 and link["round_trips"] == link["updates"] > 1000
+    # Every command answered, but for a few holds after a wrench limit that
+    # the robot took two to a step (the station does not wait on those).
+    assert link["faults"] == 0 and link["updates"] > 1000
+    assert link["updates"] - 20 <= link["round_trips"] <= link["updates"]
     assert s_hw["hardware"]["link_lost"] is None
     # The recording draws the probe where the robot's readings put it, then
     # the map on the registered organ, as a simulated session's does.
     html = (base / "hw" / "recording.html").read_text()
     assert s_hw["recording_bytes"] == len(html.encode()) > 1_000_000
     assert s_hw["map"]["rmse_N_per_m"] == pytest.approx(s_dyn["map"]["rmse_N_per_m"], rel=0.02)
+    assert s_hw["map"]["iou"] == pytest.approx(s_dyn["map"]["iou"], abs=0.02)
+    rms_hw, rms_dyn = s_hw["registration_rms_mm"], s_dyn["registration_rms_mm"]
+    assert rms_hw == pytest.approx(rms_dyn, abs=0.02)
 
 
 def test_the_latency_bound_of_the_force_loop_has_its_closed_forms():
