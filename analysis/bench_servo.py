@@ -141,9 +141,8 @@ def bench_plant_realtime(scenario_name, seconds):
     out = {}
     for name, drop in (("free space", 0.0), ("pressing", None)):
         lcm = DrakeLcm("memq://")
-        diagram, bridge, feedforward, plant, robot, start = MakeServoRobot(
-            scenario, mesh, lcm, clock="lockstep"
-        )
+        sim_robot = MakeServoRobot(scenario, mesh, lcm, clock="lockstep")
+        start = sim_robot.start
         if drop is None:
             # Pressed 1 mm into the tissue under the start.
             from models.features import top_surface
@@ -153,12 +152,9 @@ def bench_plant_realtime(scenario_name, seconds):
             point, _ = top_surface(mesh_W, start[None, :2])
             drop = start[2] - (point[0, 2] + scenario.probe.radius_m - 1e-3)
         target = start - np.array([0.0, 0.0, drop])
-        simulator = Simulator(diagram)
+        simulator = Simulator(sim_robot.diagram)
         context = simulator.get_mutable_context()
-        diagram.GetInputPort("robot.feedforward_force").FixValue(context, feedforward)
-        plant.SetPositions(plant.GetMyMutableContextFromRoot(context), robot, target)
-        state = bridge.GetMyMutableContextFromRoot(context).get_mutable_abstract_state(0)
-        state.get_mutable_value().setpoint = target.copy()
+        sim_robot.SetStart(context, target)
         # Lockstep without a station: the bridge would wait; answer it with
         # a hold each step (the robot holds where it is).
         from systems.lcm_messages import HOLD, hold_message

@@ -46,6 +46,20 @@ from systems.lcm_messages import (
 
 # The robot's status is published at least this often, s.
 STATUS_PERIOD_S = 0.1
+# Before its first command the simulated robot waits at least this long (wall
+# time): the station builds its world and ground truth first, s.
+FIRST_COMMAND_WAIT_S = 300.0
+
+
+def _idle_too_long(idle_timeout_s, last_command_wall, start_wall):
+    """Whether a simulated robot has waited longer than it may for a command:
+    ``idle_timeout_s`` since the last one, at least ``FIRST_COMMAND_WAIT_S``
+    before the first (None: it waits for ever)."""
+    if idle_timeout_s is None:
+        return False
+    if last_command_wall is None:
+        return time.monotonic() - start_wall > max(idle_timeout_s, FIRST_COMMAND_WAIT_S)
+    return time.monotonic() - last_command_wall > idle_timeout_s
 
 
 def serve_probe_level(
@@ -179,7 +193,7 @@ class ServoRobotBridge(LeafSystem):
         clock: "wall" or "lockstep".
         idle_timeout_s: In lockstep, stop waiting after this long without
             a command (``stopped`` is then set; None: wait for ever; the
-            first command is waited for at least 300 s).
+            first command is waited for at least ``FIRST_COMMAND_WAIT_S``).
 
     Ports (inputs):
         wrench (6): the tissue's wrench on the tool (torque, force), world
@@ -217,6 +231,11 @@ class ServoRobotBridge(LeafSystem):
             self.CalcDesired,
             prerequisites_of_calc={self.abstract_state_ticket(self._state)},
         )
+
+    def SetSetpoint(self, context, position):
+        """Hold the servo at ``position`` (m) in the bridge's ``context``."""
+        s = context.get_mutable_abstract_state(self._state).get_mutable_value()
+        s.setpoint, s.velocity = np.asarray(position, dtype=float).copy(), np.zeros(3)
 
     def CalcDesired(self, context, output):
         s = context.get_abstract_state(self._state).get_value()
@@ -263,11 +282,8 @@ class ServoRobotBridge(LeafSystem):
             if now - said >= STATUS_PERIOD_S:
                 self._publish(t, p, w, s)
                 said = now
-            if self._idle is not None:
-                last = self.last_command_wall
-                idle = now - (self._t_start if last is None else last)
-                if idle > (self._idle if last is not None else max(self._idle, 300.0)):
-                    return False
+            if _idle_too_long(self._idle, self.last_command_wall, self._t_start):
+                return False
         return True
 
     def _take(self, s, p):
@@ -310,18 +326,46 @@ class ServoRobotBridge(LeafSystem):
         return taken
 
 
+class ServoRobot:
+    """The built simulated robot of the servo level (``MakeServoRobot``).
+
+    Attributes:
+        diagram: Its Diagram.
+        bridge: Its ``ServoRobotBridge``.
+        plant, robot: The plant and the robot's model instance.
+        start: The ball centre's starting position, m.
+    """
+
+    def __init__(self, diagram, bridge, plant, robot, start):
+        self.diagram, self.bridge, self.plant, self.robot = diagram, bridge, plant, robot
+        self.start = start
+
+    def SetStart(self, context, position=None):
+        """Set a simulation's root ``context`` to the robot at rest at
+        ``position`` (default ``start``), held there by its servo, with the
+        carriage's weight carried by the feed-forward."""
+        from diagrams.probing import gravity_feedforward
+
+        p = self.start if position is None else np.asarray(position, dtype=float)
+        self.diagram.GetInputPort("robot.feedforward_force").FixValue(
+            context, gravity_feedforward(self.plant, self.robot)
+        )
+        self.plant.SetPositions(self.plant.GetMyMutableContextFromRoot(context), self.robot, p)
+        bridge_context = self.bridge.GetMyMutableContextFromRoot(context)
+        self.bridge.SetSetpoint(bridge_context, p)
+
+
 def MakeServoRobot(scenario, mesh, lcm, clock="lockstep", idle_timeout_s=None):
     """The simulated robot of the servo level: the plant with the scenario's
     tissue and sensors, its joint servo driven by a ``ServoRobotBridge``.
 
     Returns:
-        (diagram, bridge, the gravity feed-forward to fix on the diagram's
-        ``robot.feedforward_force`` input, plant, robot, start position).
+        ServoRobot.
     """
     from pydrake.multibody.plant import AddMultibodyPlant
     from pydrake.systems.framework import DiagramBuilder
 
-    from diagrams.probing import gravity_feedforward, safe_height
+    from diagrams.probing import safe_height
     from models.world import populate_world
     from systems.sensors import AddProbeSensors
 
@@ -343,7 +387,7 @@ def MakeServoRobot(scenario, mesh, lcm, clock="lockstep", idle_timeout_s=None):
     builder.ExportInput(plant.get_actuation_input_port(robot), "robot.feedforward_force")
     diagram = builder.Build()
     diagram.set_name("servo_robot_sim")
-    return diagram, bridge, gravity_feedforward(plant, robot), plant, robot, start
+    return ServoRobot(diagram, bridge, plant, robot, start)
 
 
 def serve_servo_level(
@@ -380,24 +424,19 @@ def serve_servo_level(
     mesh = organ_mesh(scenario) if organ_C is None else organ_C
     scenario = SeededScenario(scenario, seed)
     lcm = lcm or DrakeLcm(_bus(scenario, lcm_url))
-    diagram, bridge, feedforward, plant, robot, start = MakeServoRobot(
-        scenario, mesh, lcm, clock, idle_timeout_s
-    )
-    simulator = Simulator(diagram)
+    sim_robot = MakeServoRobot(scenario, mesh, lcm, clock, idle_timeout_s)
+    bridge = sim_robot.bridge
+    simulator = Simulator(sim_robot.diagram)
     context = simulator.get_mutable_context()
-    diagram.GetInputPort("robot.feedforward_force").FixValue(context, feedforward)
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), robot, start)
+    sim_robot.SetStart(context)
     simulator.Initialize()
     if log is not None:
         print(f"robot-sim: servo level ready ({clock} clock)", file=log, flush=True)
     t_start = time.monotonic()
     while not bridge.stopped:
         simulator.AdvanceTo(context.get_time() + 0.25)
-        last = bridge.last_command_wall
-        if idle_timeout_s is not None and clock == "wall":
-            idle = time.monotonic() - (t_start if last is None else last)
-            if idle > (idle_timeout_s if last is not None else max(idle_timeout_s, 300.0)):
-                break
+        if clock == "wall" and _idle_too_long(idle_timeout_s, bridge.last_command_wall, t_start):
+            break
     if log is not None:
         wall = time.monotonic() - t_start
         text = f"robot-sim: served {context.get_time():.1f} s of simulated time in {wall:.1f} s"
