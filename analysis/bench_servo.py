@@ -237,10 +237,11 @@ def stable_gain(delay_steps):
     lo, hi = 0.0, 2.0
     for _ in range(60):
         g = 0.5 * (lo + hi)
+        # z^(d+1) - z^d + g (for d = 0 the last two terms share z^0).
         coefficients = np.zeros(delay_steps + 2)
-        coefficients[0], coefficients[1], coefficients[-1] = 1.0, -1.0, g
-        if delay_steps == 0:
-            coefficients = np.array([1.0, g - 1.0])
+        coefficients[0] = 1.0
+        coefficients[1] -= 1.0
+        coefficients[-1] += g
         if np.max(np.abs(np.roots(coefficients))) < 1.0:
             lo = g
         else:

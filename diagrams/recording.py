@@ -9,8 +9,10 @@ MeshcatVisualizer and ContactVisualizer.
 import numpy as np
 import trimesh
 from matplotlib import colormaps
+from pydrake.common.value import Value
 from pydrake.geometry import Rgba, Sphere
 from pydrake.math import RigidTransform
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from systems.estimation.pose import invert
 
@@ -101,39 +103,48 @@ def draw_probes(meshcat, points, values, vmin, vmax, radius=0.5e-3, path=PROBES_
         meshcat.SetTransform(f"{path}/{k}", RigidTransform(np.asarray(p, dtype=float)))
 
 
+class RobotProbeView(LeafSystem):
+    """Draws a hardware session's probe into the recording at the simulated
+    time (the station has no plant to draw): the ball at the measured
+    position, or at each probe's zero-force touch (``AddRobotProbeView``).
+
+    Ports: position (3) or probe_record (abstract), as built.
+    """
+
+    def __init__(self, meshcat, radius, from_record=False, period=0.05):
+        super().__init__()
+        self._meshcat, self._radius = meshcat, radius
+        self._position = self._record = None
+        if from_record:
+            self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
+        else:
+            self._position = self.DeclareVectorInputPort("position", 3)
+        meshcat.SetObject(ROBOT_PROBE_PATH, Sphere(radius), Rgba(0.85, 0.55, 0.2, 1.0))
+        self.DeclarePeriodicPublishEvent(period, 0.0, self.Draw)
+
+    def Draw(self, context):
+        if self._position is not None:
+            p = np.asarray(self._position.Eval(context), dtype=float)
+        else:
+            rec = self._record.Eval(context)
+            p = (
+                np.full(3, np.nan)
+                if rec is None
+                else rec.contact_point + self._radius * rec.normal
+            )
+        if np.all(np.isfinite(p)):
+            self._meshcat.SetTransform(
+                ROBOT_PROBE_PATH, RigidTransform(p), time_in_recording=context.get_time()
+            )
+        return EventStatus.Succeeded()
+
+
 def AddRobotProbeView(builder, meshcat, radius, position=None, record=None, period=0.05):
-    """Draw a hardware session's probe (the station has no plant to draw):
-    the ball at the measured position (the servo level's ``position``
-    output port), or at each probe's zero-force touch (the probe level's
-    ``probe_record`` output port), into the recording at the simulated
-    time. Returns the system."""
-    from pydrake.common.value import Value
-    from pydrake.systems.framework import EventStatus, LeafSystem
-
-    class RobotProbeView(LeafSystem):
-        def __init__(self):
-            super().__init__()
-            self._position = self._record = None
-            if position is not None:
-                self._position = self.DeclareVectorInputPort("position", 3)
-            else:
-                self._record = self.DeclareAbstractInputPort("probe_record", Value(object()))
-            meshcat.SetObject(ROBOT_PROBE_PATH, Sphere(radius), Rgba(0.85, 0.55, 0.2, 1.0))
-            self.DeclarePeriodicPublishEvent(period, 0.0, self.Draw)
-
-        def Draw(self, context):
-            if self._position is not None:
-                p = np.asarray(self._position.Eval(context), dtype=float)
-            else:
-                rec = self._record.Eval(context)
-                p = np.full(3, np.nan) if rec is None else rec.contact_point + radius * rec.normal
-            if np.all(np.isfinite(p)):
-                meshcat.SetTransform(
-                    ROBOT_PROBE_PATH, RigidTransform(p), time_in_recording=context.get_time()
-                )
-            return EventStatus.Succeeded()
-
-    view = builder.AddNamedSystem("robot_probe_view", RobotProbeView())
+    """Add a ``RobotProbeView`` fed by the servo level's ``position`` output
+    port or the probe level's ``probe_record`` one. Returns the system."""
+    view = builder.AddNamedSystem(
+        "robot_probe_view", RobotProbeView(meshcat, radius, position is None, period)
+    )
     builder.Connect(position if position is not None else record, view.get_input_port(0))
     return view
 

@@ -111,7 +111,7 @@ class _LinkState:
         self.echo_cp = -1  # the setpoint utime the latest measurement echoes
         self.echo_cf = -1
         self.last_utime = -1  # the last command sent
-        self.last_sent = -np.inf  # the wall time of the oldest one unanswered
+        self.unanswered_since = -np.inf  # the wall time the oldest unanswered command went out
         self.fault = ""  # why the link is unsound now ("" when sound)
         self.latched = ("", -np.inf)  # a one-off fault and until when it is told
         self.pending = ""  # a one-off fault found while waiting, for the next update
@@ -362,8 +362,8 @@ class LcmServoInterface(LeafSystem):
             (MEASURED_CF, s.wall_cf, s.echo_cf),
         ):
             if self.clock == "lockstep":
-                if echo < s.last_utime and now - s.last_sent > self._stale:
-                    waited = 1e3 * (now - s.last_sent)
+                if echo < s.last_utime and now - s.unanswered_since > self._stale:
+                    waited = 1e3 * (now - s.unanswered_since)
                     return (
                         f"no {channel} answering the commands of the last {waited:.0f} ms {limit}"
                     )
@@ -397,7 +397,7 @@ class LcmServoInterface(LeafSystem):
         default ``stale_s``, wall time) for the measurements that echo it."""
         now = time.monotonic()
         if min(s.echo_cp, s.echo_cf) >= s.last_utime:
-            s.last_sent = now  # the oldest command still unanswered went out now
+            s.unanswered_since = now  # the oldest command still unanswered went out now
         self._sent[utime] = now
         s.last_utime = utime
         while len(self._sent) > 1000:  # commands the robot never echoed
