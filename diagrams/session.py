@@ -44,7 +44,7 @@ def scenario_world(scenario_name, seed=0):
     Raises:
         ScenarioError: for an unknown scenario (naming the valid ones).
     """
-    from diagrams.ground_truth import scenario_ground_truth
+    from diagrams.ground_truth import cached_scenario_ground_truth
     from diagrams.static_probe import StaticProbe
     from models.scenarios import load_scenario, organ_mesh, realize_pose, split_scenario_spec
     from models.world import populate_world
@@ -59,7 +59,7 @@ def scenario_world(scenario_name, seed=0):
         probe = StaticProbe(
             lambda plant: populate_world(plant, scenario, mesh), scenario.probe.radius_m
         )
-        truth = scenario_ground_truth(scenario, organ_C=mesh, probe=probe)
+        truth = cached_scenario_ground_truth(scenario, mesh, probe)
         _WORLDS[key] = (scenario, mesh, probe, truth)
     return _WORLDS[key]
 
@@ -332,6 +332,8 @@ def run_session(
             "stiff_threshold_N_per_m": metrics.threshold,
             "stiff_region": metrics.stiff_region,
             "ground_truth_points": len(truth.grid),
+            # Read from the ground-truth cache (``cached_scenario_ground_truth``).
+            "ground_truth_cached": truth.cached,
             # The GP's hyperparameters at the end (fixed, or the last
             # maximum-likelihood refit; the curve's maps use these).
             "gp": {
@@ -361,7 +363,7 @@ def run_session(
         "timings_s": {
             "build": t_build,
             # The scenario's mesh, static probe and ground truth (0 when this
-            # process had made them already).
+            # process had made them already; the truth's read when cached).
             "ground_truth": t_truth,
             "simulate": t_run,
             "simulated": simulator.get_context().get_time(),

@@ -66,12 +66,13 @@ class TetMeshError(ValueError):
     """A surface that cannot be tetrahedralized; says what is wrong with it."""
 
 
-def cache_dir():
-    """Where generated meshes are kept: ``$PALPATION_CACHE`` or ~/.cache/palpation."""
+def cache_dir(kind="meshes"):
+    """Where generated files of a ``kind`` are kept: under ``$PALPATION_CACHE``
+    or ~/.cache/palpation (meshes; ground_truth, ``diagrams.ground_truth``)."""
     root = os.environ.get("PALPATION_CACHE") or os.path.join(
         os.path.expanduser("~"), ".cache", "palpation"
     )
-    path = os.path.join(root, "meshes")
+    path = os.path.join(root, kind)
     os.makedirs(path, exist_ok=True)
     return path
 
@@ -373,9 +374,14 @@ def _memory_source(text):
 
 
 def _atomic_write(path, text):
+    _atomic_write_bytes(path, text.encode())
+
+
+def _atomic_write_bytes(path, data):
+    """``data`` to ``path`` whole or not at all (a reader never sees half a file)."""
     tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
+    with open(tmp, "wb") as f:
+        f.write(data)
     os.replace(tmp, path)
 
 
