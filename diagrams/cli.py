@@ -14,11 +14,13 @@ from diagrams.session import write_json as _write_json
 from systems.estimation.constants import (
     DEFAULT_MAX_MISALIGNMENT_DEG,
     DEFAULT_MAX_MISALIGNMENT_M,
+    DEFAULT_POSE_ESTIMATE,
     DEFORMATIONS,
     FIDELITIES,
     GP_MODELS,
     HARDWARE_LEVELS,
     MM,
+    POSE_ESTIMATES,
     REGISTRATION_METHODS,
     SERVO_CLOCKS,
     STRATEGY_NAMES,
@@ -214,6 +216,7 @@ def cmd_register(args):
         max_misalignment_deg=max_deg,
         max_misalignment_m=max_m,
         cad_error=CadError(args.cad_error_mm * MM) if args.cad_error_mm else None,
+        estimate=args.estimate,
     )
     out = _register_result_json(result, args.mesh, args.probes)
     out["wall_time_s"] = time.perf_counter() - t0
@@ -820,6 +823,13 @@ def make_parser():
         default="robust",
         help="robust (default): each probe's zero-force touch, gated and registered "
         "point-to-plane with a robust multi-start; cmu: the paper's Complementary Model Update",
+    )
+    reg.add_argument(
+        "--estimate",
+        choices=POSE_ESTIMATES,
+        default=DEFAULT_POSE_ESTIMATE,
+        help="robust method, when several minima fit about as well: mean, their posterior "
+        "mean (the least expected error); mode, the best-fitting one (default %(default)s)",
     )
     reg.add_argument(
         "--touch-noise-mm",

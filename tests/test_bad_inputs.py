@@ -180,6 +180,7 @@ for command, flag in [
     ("register", "--method"),
     ("register", "--deformation"),
     ("register", "--mesh-units"),
+    ("register", "--estimate"),
     ("replay", "--gp"),
     ("demo", "--noise"),
 ]:

@@ -44,6 +44,13 @@ def test_register_writes_the_pose_in_table_units(tmp_path, phantom, capsys):
     np.testing.assert_allclose(got, pose_parameters_mm_deg(PAPER_X_CR), atol=0.1)
     assert result["residual_rms_mm"] < 0.05
     assert "residual RMS" in capsys.readouterr().out
+    # One minimum: the mean (the default) and the mode are the same pose.
+    assert result["uncertainty"]["minima_weights"] == [1.0]
+    args = ["register", "--mesh", str(mesh), "--mesh-units", "mm", "--probes"]
+    args += [str(tmp_path / "log.csv"), "--estimate", "mode", "--overwrite", "--out", str(out)]
+    assert main(args) == 0
+    mode = json.loads(out.read_text())
+    np.testing.assert_allclose(mode["transform_X_CR"], result["transform_X_CR"])
 
 
 def test_register_reports_bad_input_without_a_traceback(tmp_path, capsys):

@@ -365,6 +365,7 @@ def test_other_minima_that_fit_as_well_count_in_the_floor(phantom):
         noise_m=5e-5,
         max_misalignment_deg=None,
         max_misalignment_m=None,
+        estimate="mode",
     )
     kept, _ = gate_probes(records)
     A = np.array([t.point for t in kept])
@@ -384,6 +385,72 @@ def test_other_minima_that_fit_as_well_count_in_the_floor(phantom):
     # A well-posed registration's seeds all find its one minimum.
     u = register(phantom, touches(phantom, PAPER_X_CR, n=60, noise=1e-4), noise_m=1e-4).uncertainty
     assert u.ambiguity_rms_m < 0.1 * u.floor_rms_m
+
+
+def test_the_minima_mean_is_the_pose_of_least_expected_squared_error():
+    from systems.estimation.point_to_plane import minima_mean
+
+    P = np.random.default_rng(0).uniform(-0.02, 0.02, (50, 3))
+    shifted = np.eye(4)
+    shifted[0, 3] = 2e-3
+    # Two translations: the mean is the weighted shift, exactly.
+    T, beta = minima_mean([0.7, 0.3], [(np.eye(4), 0.0), (shifted, 1e-4)], P)
+    np.testing.assert_allclose(T[:3, 3], [0.6e-3, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-12)
+    assert beta == pytest.approx(0.3e-4)
+    # One minimum is itself.
+    T1 = random_pose(np.random.default_rng(1), np.radians(10), 5e-3)
+    assert np.array_equal(minima_mean([1.0], [(T1, 0.0)], P)[0], T1)
+    # Among rigid poses it minimizes sum_k w_k RMS(T, T_k)^2 over the points.
+    rng = np.random.default_rng(2)
+    minima = [(random_pose(rng, np.radians(8), 4e-3), 0.0) for _ in range(3)]
+    w = np.array([0.5, 0.3, 0.2])
+    T, _ = minima_mean(w, minima, P)
+
+    def loss(T_):
+        return sum(
+            wk * registration_rms(T_, K, P) ** 2 for wk, (K, _) in zip(w, minima, strict=True)
+        )
+
+    for _ in range(30):
+        assert loss(T) <= loss(T @ random_pose(rng, np.radians(0.5), 0.2e-3))
+
+
+def test_the_mean_of_two_minima_that_fit_about_as_well_lies_between_them(phantom):
+    """The turned-over ellipsoid (unbounded): the mean is reported, the minima's
+    spread about it is below their spread about the best-fitting one, and
+    the 'mode' is the best-fitting minimum itself."""
+    surface = _ellipsoid()
+    X_CR = random_pose(np.random.default_rng(4), np.radians(5), 2e-3)
+    records = touches(surface, X_CR, n=40, seed=1, noise=5e-5)
+    P = points(records)
+    kwargs = {
+        "initial_guesses": [X_CR, _turn_over(X_CR)],
+        "noise_m": 5e-5,
+        "max_misalignment_deg": None,
+        "max_misalignment_m": None,
+    }
+    mode = register(surface, records, estimate="mode", **kwargs)
+    mean = register(surface, records, **kwargs)
+    um, uM = mode.uncertainty, mean.uncertainty
+    assert len(uM.minima_weights) == 2 and uM.minima_weights[1] > 0.2
+    assert np.array_equal(um.transform, mode.transform)
+    assert not np.allclose(mean.transform, mode.transform)
+    # The same two minima, weighed alike, and the mean of them reported.
+    np.testing.assert_allclose(uM.minima_weights, um.minima_weights)
+    # Its spread about the mean: sum_k w_k d_k^2 at its least.
+    assert uM.ambiguity_rms_m < um.ambiguity_rms_m
+    assert uM.rms_bound_m < um.rms_bound_m
+    # And it is the minima's mean: the reported pose nearer the less likely
+    # minimum than the best-fitting one is.
+    assert registration_rms(mean.transform, _turn_over(mode.transform), P) < registration_rms(
+        mode.transform, _turn_over(mode.transform), P
+    )
+    # Both untrusted: a mean between two far minima fits neither.
+    assert not um.trusted and not uM.trusted
+    assert mean.rms > mode.rms
+    with pytest.raises(ValueError, match="estimate must be one of 'mean', 'mode'"):
+        register(surface, records, estimate="median")
 
 
 def _corrugated(wavelength=2.5e-3, amplitude=0.2e-3, radius=0.03, half=0.03, n=241):
@@ -481,7 +548,8 @@ def test_a_stated_cad_error_chooses_the_minimum_by_its_own_cost(seed):
     d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
     stated = CadError(float(np.sqrt(np.mean(d**2))))
     surface = SurfaceModel(cad)
-    result = register(surface, records, cad_error=stated, noise_m=0.02e-3)
+    # The search's choice (the best-fitting minimum), not the minima's mean.
+    result = register(surface, records, cad_error=stated, noise_m=0.02e-3, estimate="mode")
     A = np.array([s.contact_point for s in result.sets])
     C = (0.02e-3) ** 2 * np.eye(len(A)) + stated.covariance(A)
     L = np.linalg.cholesky(C)

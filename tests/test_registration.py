@@ -170,3 +170,31 @@ def test_a_stiffening_contact_biases_the_papers_depth_model_and_not_the_affine_o
     assert rms["linear"] > 3 * rms["affine"], rms
     with pytest.raises(ValueError, match="'affine', 'linear'"):
         cmu_register(phantom, records, deformation="hertz")
+
+
+def test_the_search_table_tells_the_searchs_misses_from_the_datas():
+    """``analysis.registration_search``'s classification of the runs above
+    1.5x their floor: the truth's own minimum, another that fits as well,
+    or one that fits worse (the search's miss)."""
+    from analysis.registration_search import summarize
+
+    def row(mode, same, as_well, floor=0.5):
+        return {
+            "organ": "o",
+            "noise": "paper",
+            "rms_mode_mm": mode,
+            "rms_mean_mm": mode,
+            "rms_truth_minimum_mm": 0.5,
+            "floor_mm": floor,
+            "truth_minimum_floor_mm": floor,
+            "chosen_is_truths_minimum": same,
+            "chosen_fits_as_well": as_well,
+            "trusted_mode": False,
+            "trusted_mean": False,
+        }
+
+    rows = [row(0.6, True, True), row(1.0, True, False), row(2.0, False, True)]
+    rows += [row(3.0, False, False), row(2.5, False, False)]
+    line = summarize(rows).splitlines()[-1].split("|")[1:-1]
+    # runs 5, above 1.5x floor 4: the truth's 1, as well 1, worse 2.
+    assert [c.strip() for c in line[2:3] + line[11:15]] == ["5", "4", "1", "1", "2"]

@@ -67,6 +67,10 @@ DEFORMATIONS = ("affine", "linear")
 # The registration methods (``systems.estimation.registration.register``):
 # the robust point-to-plane method on the probes' touches, and the paper's CMU.
 REGISTRATION_METHODS = ("robust", "cmu")
+# The robust registration's answer among its multi-start's minima: their
+# posterior mean, or the best-fitting one (``register(estimate=)``).
+POSE_ESTIMATES = ("mean", "mode")
+DEFAULT_POSE_ESTIMATE = "mean"
 
 # The touch bias's prior standard deviation, m per e-fold of stiffness
 # (``point_to_plane.touch_bias_regressor``): wide against what was measured (0.24-0.30

@@ -26,6 +26,10 @@ is known:
 - a touch still off the surface by more than ``outlier_sigmas`` robust
   scales (and ``min_outlier_m``) at the solution is left out, and the pose
   is polished by plain Gauss-Newton on the rest;
+- where the multi-start leaves several minima that fit about as well, the
+  answer is their posterior mean (``minima_mean``: the pose of least
+  expected squared registration error under their likelihood weights), or
+  the best-fitting one (``register(estimate="mode")``);
 - the uncertainty (``PoseUncertainty``): the 6x6 covariance
   sigma^2 (J^T J)^-1 of the linearized point-to-plane problem at the
   solution (Censi 2007, for the point-to-plane ICP covariance), the RMS
@@ -71,6 +75,9 @@ _SCALE_ITERATIONS = 10
 # lower minima that 1.5 deg missed and 6 deg overshot.
 RESTART_ANGLE_DEG = 3.0
 RESTART_SHIFT_M = 1.5e-3
+# The other minima polished for the minima's mean (``_polish_likely``): those
+# within this chi^2 of the chosen one (a likelihood ratio of 1000).
+_LIKELY_DELTA_CHI2 = 2 * np.log(1e3)
 # The median absolute deviation of a normal sample is 0.6745 sigma.
 _MAD_TO_SIGMA = 1.4826
 
@@ -355,8 +362,9 @@ class PoseUncertainty:
             CAD model's stated error (``CadError``) alone predicts, m (0
             when none is stated). The covariance holds both parts; the
             floor above is the touches' noise alone.
-        ambiguity_rms_m: How far the multi-start's other minima that fit
-            about as well lie from the chosen one (``_minima``), m: what
+        ambiguity_rms_m: How far the multi-start's minima that fit about
+            as well lie from the pose reported (``_minima``; the chosen
+            minimum or their mean), weighted by their likelihood, m: what
             the covariance at one minimum cannot show.
         rms_bound_m: The registration RMS over the probed points that the
             uncertainty predicts is not exceeded with probability
@@ -367,6 +375,12 @@ class PoseUncertainty:
             pose errors, so a mean of 0.6 mm still leaves one run in four
             or five above 1 mm.
         confidence: The probability ``rms_bound_m`` is stated at.
+        transform: The X_CR it describes: the chosen minimum, or with
+            ``mean`` the minima's posterior mean (``minima_mean``); the
+            registration reports it.
+        beta_m: The touch bias at ``transform`` (0 when not modelled), m.
+        minima_weights: The distinct minima's weights, the chosen one
+            first (``_minima``; [1] with one).
     """
 
     covariance: np.ndarray
@@ -383,6 +397,9 @@ class PoseUncertainty:
     ambiguity_rms_m: float = 0.0
     rms_bound_m: float = float("nan")
     confidence: float = float("nan")
+    transform: np.ndarray = field(default=None, repr=False)
+    beta_m: float = 0.0
+    minima_weights: np.ndarray = field(default=None, repr=False)
 
     @property
     def total_floor_rms_m(self):
@@ -416,6 +433,9 @@ class PoseUncertainty:
             "total_floor_rms_mm": self.total_floor_rms_m * 1e3,
             "rms_bound_mm": self.rms_bound_m * 1e3,
             "rms_bound_confidence": self.confidence,
+            "minima_weights": (
+                [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
+            ),
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -493,6 +513,7 @@ def pose_uncertainty(
     bias_prior_m=None,
     cad_error=None,
     solutions=None,
+    mean=False,
 ):
     """The ``PoseUncertainty`` of X_CR = T from touches at ``touch_points`` (R).
 
@@ -514,6 +535,10 @@ def pose_uncertainty(
         solutions: The multi-start's minima [(T, beta)], the chosen one
             first (``register_touches``), for ``_minima``; None: not
             counted.
+        mean: Report the minima's posterior mean (``minima_mean``) in
+            place of the chosen minimum T: ``PoseUncertainty.transform``,
+            the spread of the other minima and the residual taken about
+            it; False: T.
     """
     limits = (limits or TrustLimits()).validate()
     A = np.asarray(touch_points, dtype=float).reshape(-1, 3)
@@ -556,7 +581,7 @@ def pose_uncertainty(
         cad_covariance = (G @ K @ G.T)[:6, :6]
         cad_floor = _rms_displacement(cad_covariance, P - center)
         covariance = covariance + cad_covariance
-    minima = ([1.0], [0.0])
+    minima = ([1.0], [0.0], [(np.asarray(T, dtype=float), float(beta))])
     if solutions:
         bias = z if with_bias else None
         minima = _minima(
@@ -571,12 +596,24 @@ def pose_uncertainty(
             np.hypot(floor, cad_floor),
             covariance=C if stated else None,
         )
-    spread = _mixture_rms(*minima)
+    estimate = (np.asarray(T, dtype=float), float(beta))
+    if mean and len(minima[2]) > 1:
+        # The covariance, the noise's scale and the minima's weights are
+        # the chosen minimum's (each minimum's curvature about alike); the
+        # mixture's spread is about the mean reported.
+        estimate = minima_mean(minima[0], minima[2], P_R)
+        distances = [registration_rms(K, estimate[0], P_R) for K, _ in minima[2]]
+        minima = (minima[0], np.array(distances), minima[2])
+        r_reported = point_to_plane_residuals(surface, A, estimate[0])[2]
+        if with_bias:
+            r_reported = r_reported - estimate[1] * z
+        residual_rms = float(np.sqrt(np.mean(r_reported**2)))
+    spread = _mixture_rms(*minima[:2])
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     # The noise's part at no less than min_sigma_m, the CAD error's as stated.
     inflate = max(limits.min_sigma_m / sigma, 1.0) ** 2 if sigma > 0 else 1.0
     bound = rms_quantile(
-        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima
+        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima[:2]
     )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -634,6 +671,9 @@ def pose_uncertainty(
         ambiguity_rms_m=spread,
         rms_bound_m=bound,
         confidence=limits.confidence,
+        transform=estimate[0],
+        beta_m=estimate[1],
+        minima_weights=np.asarray(minima[0], dtype=float),
     )
 
 
@@ -705,9 +745,11 @@ def _minima(
     bias_prior_m=None,
     same_m=0.0,
     covariance=None,
+    reference=None,
 ):
     """The distinct minima of the multi-start and how well each fits:
-    (weights w_k, distances d_k), the chosen one first (w 1, d 0).
+    (weights w_k, distances d_k, minima [(T_k, beta_k)]), the chosen one
+    first.
 
     The covariance describes the minimum the multi-start chose; a noise draw
     on a barely observed organ leaves other minima nearly as low (seen on a
@@ -731,21 +773,54 @@ def _minima(
         covariance: (k, k) the residuals' covariance under a stated CAD
             error, m^2 (the chi^2 then generalized: e^T C^-1 e); None:
             sigma^2 I.
+        reference: The pose the distances are measured from (the one
+            reported: the chosen minimum, or the minima's mean,
+            ``minima_mean``); None: the chosen minimum.
     """
     chi2 = _chi2(surface, A, z, bias_prior_m, sigma, covariance)
     base = chi2(*best)
-    kept = [np.asarray(best[0], dtype=float)]
-    weights, distances = [1.0], [0.0]
+    kept = [(np.asarray(best[0], dtype=float), float(best[1]))]
+    weights = [1.0]
     for T, b in solutions:
         T = np.asarray(T, dtype=float)
-        # Its distance from each minimum kept so far, the chosen one first.
-        near = [registration_rms(T, K, points) for K in kept]
+        near = [registration_rms(T, K, points) for K, _ in kept]
         if min(near) < max(same_m, 1e-6):
             continue  # the same minimum, found again
-        kept.append(T)
+        kept.append((T, float(b)))
         weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
-        distances.append(near[0])
-    return np.array(weights) / np.sum(weights), np.array(distances)
+    reference = kept[0][0] if reference is None else np.asarray(reference, dtype=float)
+    distances = [registration_rms(T, reference, points) for T, _ in kept]
+    return np.array(weights) / np.sum(weights), np.array(distances), kept
+
+
+def minima_mean(weights, minima, points):
+    """The posterior mean of a mixture of minima: (X_CR, beta).
+
+    Under the minima's mixture (``_minima``: each minimum k the truth with
+    probability w_k) the estimate of least expected squared registration
+    error - the RMS over the probed points, ``registration_rms`` - is the
+    rigid pose nearest, over those points, to their mean position
+    sum_k w_k T_k p: Arun's fit of the points to it (the Bayes estimator
+    under squared loss; the pose's Frechet mean in that metric). With one
+    minimum it is that minimum. Where the data leave two minima nearly as
+    likely (a round top under noise), choosing one is right half the time
+    and off by their separation otherwise; the mean is off by half of it
+    either way.
+
+    Args:
+        weights: (m,) the minima's weights (summing to 1).
+        minima: [(T, beta)] (``_minima``).
+        points: (n, 3) the probed points in R, m.
+    """
+    from systems.estimation.registration import arun
+
+    w = np.asarray(weights, dtype=float)
+    if len(minima) == 1:
+        return np.asarray(minima[0][0], dtype=float), float(minima[0][1])
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    target = sum(wk * transform_points(T, P) for wk, (T, _) in zip(w, minima, strict=True))
+    beta = float(sum(wk * b for wk, (_, b) in zip(w, minima, strict=True)))
+    return arun(P, target), beta
 
 
 def _chi2(surface, A, z=None, bias_prior_m=None, sigma=None, covariance=None):
@@ -1078,6 +1153,11 @@ def register_touches(
             T, _, it2, ok, beta = refine_point_to_plane(
                 surface, A[inliers], T, beta=beta, **polish
             )
+            others, it3 = _polish_likely(
+                surface, A[inliers], (T, beta), solutions[1:], polish, bound
+            )
+            solutions = [(T, beta), *others]
+            it2 += it3
         it += it2
         r = point_to_plane_residuals(surface, A, T)[2] - (0.0 if z is None else beta * z)
     else:
@@ -1096,6 +1176,41 @@ def register_touches(
         "admissible": bool(admissible[k]),
         "solutions": solutions,
     }
+
+
+def _polish_likely(surface, A, chosen, others, polish, bound, max_delta_chi2=_LIKELY_DELTA_CHI2):
+    """The other minima that could weigh beside the chosen polished one, polished alike.
+
+    The robust minima sit a little away from the least-squares ones the
+    chosen minimum is polished to; for their weights and their mean
+    (``_minima``, ``minima_mean``) each is polished the same way, once
+    (found again by several seeds: one), if its chi^2 (at the polish's
+    scale) is within ``max_delta_chi2`` of the chosen one's (a likelihood
+    ratio of 1000); the rest are kept as they are, their weight nil.
+
+    Returns:
+        ([(T, beta)] the others, within ``bound``; iterations).
+    """
+    chi2 = _chi2(surface, A, polish["z"], polish["bias_prior_m"], sigma=polish["scale"])
+    base = chi2(*chosen)
+    kept, polished, seen, iterations = [], [np.asarray(chosen[0], dtype=float)], [], 0
+    for T0, b0 in others:
+        T0 = np.asarray(T0, dtype=float)
+        if chi2(T0, b0) - base > max_delta_chi2:
+            kept.append((T0, b0))
+            continue
+        if any(registration_rms(T0, K, A) < 1e-5 for K in seen):
+            continue  # the same robust minimum, found by another seed
+        seen.append(T0)
+        T, _, it, _, beta = refine_point_to_plane(surface, A, T0, beta=b0, **polish)
+        iterations += it
+        if bound is not None and not bound.admits(T, A):
+            continue
+        if min(registration_rms(T, K, A) for K in polished) < 1e-6:
+            continue  # a minimum already polished
+        polished.append(T)
+        kept.append((T, beta))
+    return kept, iterations
 
 
 def _gls_multi_start(surface, A, solutions, covariance, polish, bound, restarts):

@@ -14,8 +14,10 @@ import numpy as np
 from systems.estimation.constants import (
     DEFAULT_MAX_MISALIGNMENT_DEG,
     DEFAULT_MAX_MISALIGNMENT_M,
+    DEFAULT_POSE_ESTIMATE,
     DEFAULT_TOUCH_BIAS_PRIOR_M,
     DEFORMATIONS,
+    POSE_ESTIMATES,
     REGISTRATION_METHODS,
 )
 from systems.estimation.errors import RegistrationError
@@ -568,6 +570,7 @@ def register(
     max_misalignment_deg=DEFAULT_MAX_MISALIGNMENT_DEG,
     max_misalignment_m=DEFAULT_MAX_MISALIGNMENT_M,
     cad_error=None,
+    estimate=DEFAULT_POSE_ESTIMATE,
 ):
     """Register probed points to a CAD surface, with the pose's uncertainty.
 
@@ -602,6 +605,11 @@ def register(
             between the touches beside their noise), and its part of the
             pose's uncertainty is reported (``cad_floor_rms_m``) and
             counted in the trust flag; None: the model taken as exact.
+        estimate: The robust method's answer when its multi-start leaves
+            several minima that fit about as well: "mean", their posterior
+            mean, the pose of least expected registration error
+            (``point_to_plane.minima_mean``); "mode": the best-fitting one
+            (default ``DEFAULT_POSE_ESTIMATE``).
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
@@ -617,6 +625,10 @@ def register(
         raise ValueError(
             f"registration method must be one of {', '.join(map(repr, REGISTRATION_METHODS))}, "
             f"not {method!r}"
+        )
+    if estimate not in POSE_ESTIMATES:
+        raise ValueError(
+            f"estimate must be one of {', '.join(map(repr, POSE_ESTIMATES))}, not {estimate!r}"
         )
     if not isinstance(surface, SurfaceModel):
         surface = SurfaceModel(surface)
@@ -720,8 +732,14 @@ def register(
         touch_bias_prior_m,
         cad_error,
         fit["solutions"],
+        mean=estimate == "mean",
     )
     residuals = fit["residuals"][inliers]
+    if estimate == "mean" and len(uncertainty.minima_weights) > 1:
+        T = uncertainty.transform
+        residuals = p2p.point_to_plane_residuals(surface, A_in, T)[2]
+        if z is not None:
+            residuals = residuals - uncertainty.beta_m * z
     return RegistrationResult(
         transform=T,
         rms=float(np.sqrt(np.mean(residuals**2))),
