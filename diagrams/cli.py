@@ -145,6 +145,11 @@ def _uncertainty_line(u):
             f"predicted floor {u.total_floor_rms_m / MM:.3f} mm (noise {u.floor_rms_m / MM:.3f}, "
             f"CAD error {u.cad_floor_rms_m / MM:.3f}, other minima {u.ambiguity_rms_m / MM:.3f})"
         )
+    weights = [] if u.minima_weights is None else list(u.minima_weights)
+    if len(weights) > 1:
+        which = "the mean" if u.estimate == "mean" else "the best-fitting"
+        shown = " ".join(f"{w:.2f}" for w in weights[:4]) + (" ..." if len(weights) > 4 else "")
+        floor = f"{which} of {len(weights)} minima (weights {shown}), {floor}"
     line = (
         f"{floor} (1 sigma: xyz {std[0]:.2f} {std[1]:.2f} "
         f"{std[2]:.2f} mm, rotation {rot[0]:.2f} {rot[1]:.2f} {rot[2]:.2f} deg), "

@@ -46,6 +46,7 @@ def test_register_writes_the_pose_in_table_units(tmp_path, phantom, capsys):
     assert "residual RMS" in capsys.readouterr().out
     # One minimum: the mean (the default) and the mode are the same pose.
     assert result["uncertainty"]["minima_weights"] == [1.0]
+    assert result["uncertainty"]["estimate"] == "mode"  # one minimum: itself
     args = ["register", "--mesh", str(mesh), "--mesh-units", "mm", "--probes"]
     args += [str(tmp_path / "log.csv"), "--estimate", "mode", "--overwrite", "--out", str(out)]
     assert main(args) == 0
@@ -239,3 +240,20 @@ def test_an_internal_error_is_one_line_and_its_details_are_kept(tmp_path, capsys
     assert "internal error: RuntimeError: an invariant broke; the details are in" in err
     (log,) = tmp_path.glob("palpate-scenarios-*.log")
     assert "Traceback" in log.read_text() and "second line" in log.read_text()
+
+
+def test_the_report_line_says_which_of_several_minima_it_answers_with(phantom):
+    import dataclasses
+
+    from diagrams.cli import _uncertainty_line
+    from systems.estimation.registration import register
+
+    records = simulate_probes(
+        phantom, PAPER_X_CR, paper_targets(roi_over_apex(PAPER_X_CR), 30), 500.0
+    )
+    u = register(phantom, records).uncertainty
+    assert "minima" not in _uncertainty_line(u)
+    two = dataclasses.replace(u, minima_weights=np.array([0.6, 0.4]), estimate="mean")
+    assert "the mean of 2 minima (weights 0.60 0.40)" in _uncertainty_line(two)
+    mode = dataclasses.replace(two, estimate="mode")
+    assert "the best-fitting of 2 minima" in _uncertainty_line(mode)

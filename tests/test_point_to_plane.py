@@ -434,6 +434,8 @@ def test_the_mean_of_two_minima_that_fit_about_as_well_lies_between_them(phantom
     mean = register(surface, records, **kwargs)
     um, uM = mode.uncertainty, mean.uncertainty
     assert len(uM.minima_weights) == 2 and uM.minima_weights[1] > 0.2
+    assert (uM.estimate, um.estimate) == ("mean", "mode")
+    assert uM.summary()["estimate"] == "mean"
     assert np.array_equal(um.transform, mode.transform)
     assert not np.allclose(mean.transform, mode.transform)
     # The same two minima, weighed alike, and the mean of them reported.

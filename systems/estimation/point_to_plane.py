@@ -381,6 +381,8 @@ class PoseUncertainty:
         beta_m: The touch bias at ``transform`` (0 when not modelled), m.
         minima_weights: The distinct minima's weights, the chosen one
             first (``_minima``; [1] with one).
+        estimate: "mean" when ``transform`` is the minima's mean, "mode"
+            when it is the chosen minimum.
     """
 
     covariance: np.ndarray
@@ -400,6 +402,7 @@ class PoseUncertainty:
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
     minima_weights: np.ndarray = field(default=None, repr=False)
+    estimate: str = "mode"
 
     @property
     def total_floor_rms_m(self):
@@ -436,6 +439,7 @@ class PoseUncertainty:
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
             ),
+            "estimate": self.estimate,
             "trusted": self.trusted,
             "untrusted_reasons": list(self.reasons),
         }
@@ -674,6 +678,7 @@ def pose_uncertainty(
         transform=estimate[0],
         beta_m=estimate[1],
         minima_weights=np.asarray(minima[0], dtype=float),
+        estimate="mean" if (mean and len(minima[2]) > 1) else "mode",
     )
 
 

@@ -735,7 +735,7 @@ def register(
         mean=estimate == "mean",
     )
     residuals = fit["residuals"][inliers]
-    if estimate == "mean" and len(uncertainty.minima_weights) > 1:
+    if uncertainty.estimate == "mean":
         T = uncertainty.transform
         residuals = p2p.point_to_plane_residuals(surface, A_in, T)[2]
         if z is not None:
