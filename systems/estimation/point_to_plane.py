@@ -585,10 +585,10 @@ def pose_uncertainty(
         cad_covariance = (G @ K @ G.T)[:6, :6]
         cad_floor = _rms_displacement(cad_covariance, P - center)
         covariance = covariance + cad_covariance
-    minima = ([1.0], [0.0], [(np.asarray(T, dtype=float), float(beta))])
+    weights, kept = [1.0], [(np.asarray(T, dtype=float), float(beta))]
     if solutions:
         bias = z if with_bias else None
-        minima = _minima(
+        weights, kept = _minima(
             surface,
             A,
             solutions[1:],
@@ -600,24 +600,27 @@ def pose_uncertainty(
             np.hypot(floor, cad_floor),
             covariance=C if stated else None,
         )
+    use_mean = mean and len(kept) > 1
     estimate = (np.asarray(T, dtype=float), float(beta))
-    if mean and len(minima[2]) > 1:
+    if use_mean:
         # The covariance, the noise's scale and the minima's weights are
         # the chosen minimum's (each minimum's curvature about alike); the
         # mixture's spread is about the mean reported.
-        estimate = minima_mean(minima[0], minima[2], P_R)
-        distances = [registration_rms(K, estimate[0], P_R) for K, _ in minima[2]]
-        minima = (minima[0], np.array(distances), minima[2])
+        estimate = minima_mean(weights, kept, P_R)
         r_reported = point_to_plane_residuals(surface, A, estimate[0])[2]
         if with_bias:
             r_reported = r_reported - estimate[1] * z
         residual_rms = float(np.sqrt(np.mean(r_reported**2)))
-    spread = _mixture_rms(*minima[:2])
+    # Each minimum's distance from the pose reported (0 for the chosen one
+    # when it is reported).
+    distances = np.array([registration_rms(K, estimate[0], P_R) for K, _ in kept])
+    minima = (np.asarray(weights, dtype=float), distances)
+    spread = _mixture_rms(*minima)
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     # The noise's part at no less than min_sigma_m, the CAD error's as stated.
     inflate = max(limits.min_sigma_m / sigma, 1.0) ** 2 if sigma > 0 else 1.0
     bound = rms_quantile(
-        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima[:2]
+        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima
     )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -677,8 +680,8 @@ def pose_uncertainty(
         confidence=limits.confidence,
         transform=estimate[0],
         beta_m=estimate[1],
-        minima_weights=np.asarray(minima[0], dtype=float),
-        estimate="mean" if (mean and len(minima[2]) > 1) else "mode",
+        minima_weights=minima[0],
+        estimate="mean" if use_mean else "mode",
     )
 
 
@@ -750,25 +753,24 @@ def _minima(
     bias_prior_m=None,
     same_m=0.0,
     covariance=None,
-    reference=None,
 ):
     """The distinct minima of the multi-start and how well each fits:
-    (weights w_k, distances d_k, minima [(T_k, beta_k)]), the chosen one
-    first.
+    (weights w_k, minima [(T_k, beta_k)]), the chosen one first.
 
     The covariance describes the minimum the multi-start chose; a noise draw
     on a barely observed organ leaves other minima nearly as low (seen on a
     15 mm curvature radius at the paper's noise: two minima 2.5 mm apart,
     their chi^2 1.7 apart, a barrier of 21 between). Each distinct minimum
     k of the seeds is weighted by its likelihood against the chosen one,
-    w_k ~ exp(-delta chi^2_k / 2) (a mixture of the minima, each a point),
-    and d_k is its RMS displacement of the probed points from the chosen
-    pose: the expected squared error if the truth lay at any of them.
+    w_k ~ exp(-delta chi^2_k / 2) (a mixture of the minima, each a point);
+    ``pose_uncertainty`` takes each one's RMS displacement of the probed
+    points from the pose reported: the expected squared error if the truth
+    lay at any of them.
 
     Args:
         A: (k, 3) the touches the chi^2 is counted over (the inliers), R, m.
         solutions: [(T, beta)] of the other seeds (``register_touches``).
-        best: (T, beta) chosen (as refined, before the polish).
+        best: (T, beta) chosen (as ``register_touches`` reports it).
         points: (n, 3) probed points in R, m.
         sigma: The touches' noise along the normal, m.
         z, bias_prior_m: The touch bias term (None: none).
@@ -778,9 +780,6 @@ def _minima(
         covariance: (k, k) the residuals' covariance under a stated CAD
             error, m^2 (the chi^2 then generalized: e^T C^-1 e); None:
             sigma^2 I.
-        reference: The pose the distances are measured from (the one
-            reported: the chosen minimum, or the minima's mean,
-            ``minima_mean``); None: the chosen minimum.
     """
     chi2 = _chi2(surface, A, z, bias_prior_m, sigma, covariance)
     base = chi2(*best)
@@ -793,9 +792,7 @@ def _minima(
             continue  # the same minimum, found again
         kept.append((T, float(b)))
         weights.append(float(np.exp(-0.5 * max(chi2(T, b) - base, 0.0))))
-    reference = kept[0][0] if reference is None else np.asarray(reference, dtype=float)
-    distances = [registration_rms(T, reference, points) for T, _ in kept]
-    return np.array(weights) / np.sum(weights), np.array(distances), kept
+    return np.array(weights) / np.sum(weights), kept
 
 
 def minima_mean(weights, minima, points):
