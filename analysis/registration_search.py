@@ -40,7 +40,6 @@ def one_log(task):
     """The rows of one session log: the chosen minimum, the mean, the truth's minimum."""
     from models.scenarios import X_CR
     from systems.estimation import point_to_plane as p2p
-    from systems.estimation.constants import TOUCH_BIAS_MIN_SPREAD
     from systems.estimation.metrics import registration_rms
     from systems.estimation.probe_log import read_probe_log
     from systems.estimation.registration import register
@@ -59,9 +58,8 @@ def one_log(task):
     touches, _ = p2p.gate_probes(records)
     A = np.array([t.point for t in touches])
     # The residuals less the touch bias where the registration models one.
-    z = p2p.touch_bias_regressor(touches)
-    if np.std(z) < TOUCH_BIAS_MIN_SPREAD:
-        z = np.zeros(len(A))
+    z = p2p.bias_regressor_used(touches)
+    z = np.zeros(len(A)) if z is None else z
     residuals = [
         p2p.point_to_plane_residuals(surface, A, r.transform)[2] - r.uncertainty.beta_m * z
         for r in (mode, truth)

@@ -1008,6 +1008,18 @@ def refine_point_to_plane(
     return T, r, iterations, converged, beta
 
 
+def bias_regressor_used(
+    touches, bias_prior_m=DEFAULT_TOUCH_BIAS_PRIOR_M, min_spread=TOUCH_BIAS_MIN_SPREAD
+):
+    """The touch-bias regressor ``register_touches`` estimates beta on, or None
+    where it models no bias: none asked for (``bias_prior_m`` None), or the
+    touches' log stiffness spreads less than ``min_spread``."""
+    if bias_prior_m is None:
+        return None
+    z = touch_bias_regressor(touches)
+    return None if np.std(z) < min_spread else z
+
+
 def touch_bias_regressor(touches):
     """Each touch's log stiffness less the median: what its bias follows.
 
@@ -1090,9 +1102,7 @@ def register_touches(
             "paper's CMU (method 'cmu'), which counts every sample"
         )
     A = np.array([t.point for t in touches])
-    z = touch_bias_regressor(touches) if bias_prior_m is not None else None
-    if z is not None and np.std(z) < bias_min_spread:
-        z = None
+    z = bias_regressor_used(touches, bias_prior_m, bias_min_spread)
     bias = {"z": z, "bias_prior_m": bias_prior_m}
 
     def refine_all(seeds):
