@@ -94,6 +94,8 @@ def scenario_ground_truth(scenario, spacing=None, probe=None, depths=PAPER_DEPTH
 # Bumped when what the ground truth computes changes (the depths' rule, the
 # fit, the grid), so that no cached map made by other code is read.
 _CACHE_VERSION = "1"
+# The arrays a cached map keeps (the ROI is the scenario's).
+_CACHED_FIELDS = ("grid", "points", "normals", "stiffness")
 
 
 def ground_truth_key(scenario, mesh_C, probe, spacing=None, depths=PAPER_DEPTHS):
@@ -143,7 +145,7 @@ def cached_scenario_ground_truth(scenario, mesh_C, probe, spacing=None, depths=P
     if os.path.exists(path):
         try:
             with np.load(path) as f:
-                fields = {k: f[k] for k in ("grid", "points", "normals", "stiffness")}
+                fields = {k: f[k] for k in _CACHED_FIELDS}
             return ScenarioGroundTruth(
                 RegionOfInterest(scenario.roi_xy_m),
                 **fields,
@@ -157,12 +159,6 @@ def cached_scenario_ground_truth(scenario, mesh_C, probe, spacing=None, depths=P
             )
     truth = scenario_ground_truth(scenario, spacing, probe, depths, mesh_C)
     buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        grid=truth.grid,
-        points=truth.points,
-        normals=truth.normals,
-        stiffness=truth.stiffness,
-    )
+    np.savez(buffer, **{k: getattr(truth, k) for k in _CACHED_FIELDS})
     _atomic_write_bytes(path, buffer.getvalue())
     return truth
