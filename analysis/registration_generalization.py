@@ -94,31 +94,79 @@ GLS_FLOOR_NOISE_M = 0.02e-3
 GLS_FLOOR_GRID_N = 15
 
 
-def _gls_floor(scenario, mesh, cad, stated):
-    """The best a stated CAD error allows, mm: the same noise-free grid of
-    the true surface as ``_cad_error_floor``, registered as the robust
-    method registers touches with the error stated (generalized least
-    squares, every minimum of a multi-start about the true pose polished
-    and the lowest chosen), against the true pose. Touches this dense and
-    exact leave only the model's error: a session's probes can be expected
-    to do no better."""
+# The noisy floor's draws of the touches' noise (its median is reported).
+GLS_FLOOR_DRAWS = 3
+
+
+def stated_error_floor(name, seed, deviation_mm, touch_noise_m=0.0, draws=GLS_FLOOR_DRAWS, n=None):
+    """``_gls_floor`` of a benchmark organ, seed and deviation, mm (0 for an exact model)."""
+    from models.cad import CadConfig, cad_model
+    from models.scenarios import load_scenario, organ_mesh, realize_pose
+    from systems.estimation.surface import SurfaceModel
+
+    if deviation_mm == 0:
+        return 0.0
+    scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
+    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
+    config = CadConfig(deviation_m=deviation_mm * 1e-3)
+    cad = cad_model(mesh, config, seed)
+    stated = _stated(mesh, cad, config)
+    rng = np.random.default_rng(seed)
+    return _gls_floor(
+        scenario, mesh, SurfaceModel(cad), stated, touch_noise_m, draws, rng, n or GLS_FLOOR_GRID_N
+    )
+
+
+def _stated(mesh, cad, config):
+    """What a user would state of a deviating model: its RMS error along the
+    normals over the organ, and the wavelengths of that error (``CadError``)."""
+    from systems.estimation.point_to_plane import CadError
+
+    d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
+    return CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
+
+
+def _gls_floor(
+    scenario, mesh, cad, stated, touch_noise_m=0.0, draws=1, rng=None, n=GLS_FLOOR_GRID_N
+):
+    """The best a stated CAD error allows, mm: the same grid of the true
+    surface as ``_cad_error_floor``, registered as the robust method
+    registers touches with the error stated (generalized least squares,
+    every minimum of a multi-start about the true pose polished and the
+    lowest chosen), against the true pose.
+
+    With ``touch_noise_m`` 0 the touches are exact and this dense: only the
+    model's error is left. A session's touches are never exact (noise-free,
+    the probe's own mechanics scatter them by a few hundredths of a
+    millimetre), and where a rigid motion and the model's smooth error look
+    alike on the probed patch, that little noise decides between them. So
+    with ``touch_noise_m`` the grid's touches are moved along their normals
+    by white noise of that size (``draws`` draws of ``rng``; the median of
+    their RMS): the floor of a session whose touches scatter so, had it
+    probed the ROI densely and evenly.
+    """
     from systems.estimation.metrics import registration_rms
     from systems.estimation.point_to_plane import Touch, register_touches
     from systems.estimation.registration import default_initial_guesses
 
-    X, points, normals = _true_surface_grid(scenario, mesh, GLS_FLOOR_GRID_N)
-    pairs = zip(points, normals, strict=True)
-    touches = [Touch(i, p, n, 500.0) for i, (p, n) in enumerate(pairs)]
-    fit = register_touches(
-        cad,
-        touches,
-        default_initial_guesses(X, points),
-        bias_prior_m=None,
-        restarts=3,
-        cad_error=stated,
-        noise_m=GLS_FLOOR_NOISE_M,
-    )
-    return registration_rms(fit["transform"], X, points) * 1e3
+    X, points, normals = _true_surface_grid(scenario, mesh, n)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    errors = []
+    for _ in range(draws if touch_noise_m > 0 else 1):
+        noisy = points + rng.normal(0.0, touch_noise_m, len(points))[:, None] * normals
+        pairs = zip(noisy, normals, strict=True)
+        touches = [Touch(i, p, n_, 500.0) for i, (p, n_) in enumerate(pairs)]
+        fit = register_touches(
+            cad,
+            touches,
+            default_initial_guesses(X, noisy),
+            bias_prior_m=None,
+            restarts=3,
+            cad_error=stated,
+            noise_m=max(touch_noise_m, GLS_FLOOR_NOISE_M),
+        )
+        errors.append(registration_rms(fit["transform"], X, points) * 1e3)
+    return float(np.median(errors))
 
 
 def one_session(task):
@@ -219,7 +267,6 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
     from models.cad import CadConfig, cad_model
     from models.scenarios import X_CR
     from systems.estimation.errors import RegistrationError
-    from systems.estimation.point_to_plane import CadError
     from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
@@ -234,16 +281,23 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
         # The deviating model's own floor, here where the organ and the
         # model are already made (and in the workers).
         floor = _cad_error_floor(scenario, mesh, surface) if deviation else None
-        # What a user would state of such a model: its RMS error along the
-        # normals over the organ, and the wavelengths of that error.
-        stated = gls_floor = None
+        stated = gls_floor = noisy_floor = None
         if deviation:
-            d = np.sum((cad.vertices - mesh.vertices) * mesh.vertex_normals, axis=1)
-            stated = CadError(float(np.sqrt(np.mean(d**2))), tuple(config.wavelength_range_m))
+            stated = _stated(mesh, cad, config)
             # The organ, pose and model are the noise's twins': one floor
-            # for both, made with the noise-free log (``_share_gls_floors``).
+            # of exact touches for both, made with the noise-free log
+            # (``_share_gls_floors``).
             if stated_floor and noise == "none":
                 gls_floor = _gls_floor(scenario, mesh, surface, stated)
+            # ... and one of as many touches as this session's, at their own
+            # scatter (the residual of its registration to the exact model).
+            scatter = rows[0].get("residual_mm") if rows else None
+            if stated_floor and scatter:
+                rng = np.random.default_rng([seed, int(deviation * 1e3)])
+                side = max(4, round(np.sqrt(rows[0]["usable"])))
+                noisy_floor = _gls_floor(
+                    scenario, mesh, surface, stated, scatter * 1e-3, GLS_FLOOR_DRAWS, rng, side
+                )
         # The deviating model registered twice: its error stated, and not (what
         # the trust flag can see in the touches alone).
         kinds = [("robust", "robust", stated), ("cmu", "cmu", None)]
@@ -257,6 +311,7 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
                 rows.append(row(None, str(err)))
             rows[-1]["model_floor_mm"] = floor
             rows[-1]["gls_floor_mm"] = gls_floor
+            rows[-1]["gls_noisy_floor_mm"] = noisy_floor
     return rows
 
 
@@ -284,8 +339,9 @@ def summarize(rows):
         "| max | median RMS/floor | 90th pct RMS/floor | median RMS/noise floor | untrusted "
         f"| trusted above {limit:g} mm | failed "
         "| CAD-error floor, median (mm) | stated-error floor, median (mm) "
+        "| stated-error floor, the session's touches, median (mm) "
         "| predicted CAD floor, median (mm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -297,7 +353,7 @@ def summarize(rows):
         if not ok:
             lines.append(
                 f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | - | - "
-                f"| {len(rs)} | - | - | - |"
+                f"| {len(rs)} | - | - | - | - |"
             )
             continue
         rms = np.array([r["rms_mm"] for r in ok])
@@ -310,7 +366,7 @@ def summarize(rows):
             f"| {np.percentile(ratio, 90):.2f} | {np.median(noise_ratio):.2f} "
             f"| {sum(not r['trusted'] for r in ok)} | {vouched} "
             f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'gls_floor_mm')} "
-            f"| {_model_floor(ok, 'cad_floor_mm')} |"
+            f"| {_model_floor(ok, 'gls_noisy_floor_mm')} | {_model_floor(ok, 'cad_floor_mm')} |"
         )
     return "\n".join(lines)
 
@@ -324,7 +380,8 @@ def _read_rows(path):
     """The runs of an earlier benchmark's CSV, numbers as numbers."""
     counts = {"seed", "probes", "usable", "rejected"}
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
-    numeric |= {"model_floor_mm", "gls_floor_mm", "cad_floor_mm", "total_floor_mm"}
+    numeric |= {"model_floor_mm", "gls_floor_mm", "gls_noisy_floor_mm"}
+    numeric |= {"cad_floor_mm", "total_floor_mm"}
     numeric |= {"bound_mm"}
     rows = []
     with open(path, newline="") as f:
@@ -375,8 +432,9 @@ def main(argv=None):
     parser.add_argument(
         "--stated-floor",
         action="store_true",
-        help="also the stated-error floor of each deviating CAD model (a generalized "
-        "multi-start on a dense noise-free grid: about 30 s an organ and seed)",
+        help="also the stated-error floors of each deviating CAD model (a generalized "
+        "multi-start on a dense grid of the true surface, its touches exact and at the "
+        "session's own scatter: about 2 min an organ, noise and seed)",
     )
     parser.add_argument(
         "--table-from",
@@ -487,8 +545,15 @@ FLOOR_NOTE = (
     "CAD model from the true pose (model_error_floor): what the model's error alone costs a "
     "rigid registration there by ordinary least squares. Stated-error floor: the same grid "
     "registered as the robust method does with the error stated (generalized least squares, "
-    "a multi-start about the true pose): what the best use of the statement leaves, the "
-    "floor a session's probes can be held to. Predicted CAD floor: what the stated error "
+    f"a multi-start about the true pose), {GLS_FLOOR_GRID_N} x {GLS_FLOOR_GRID_N} touches "
+    "and exact: what the best use of "
+    "the statement leaves when the touches are many and nothing else is wrong. Stated-error "
+    "floor, the session's touches: the same on a grid of about as many touches as the "
+    "session's usable probes, each moved along its normal by white noise of the session's "
+    f"own scatter (its residual against the exact model; the median of {GLS_FLOOR_DRAWS} "
+    "draws): the floor a "
+    "session's probes can be held to, had they covered the ROI evenly. Predicted CAD floor: "
+    "what the stated error "
     "predicts, before "
     "any registration knows the deviation. robust_unstated: the deviating model registered "
     "without the statement, as a user who takes the model as exact would. RMS/noise floor: "

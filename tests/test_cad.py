@@ -90,3 +90,17 @@ def test_the_cad_error_floor_is_zero_for_an_exact_model_and_grows_with_the_devia
     assert model_error_floor("bean", 0, 0.0) == 0.0
     small, large = model_error_floor("bean", 0, 0.3), model_error_floor("bean", 0, 1.0)
     assert 0.01 < small < large
+
+
+def test_the_stated_error_floor_rises_with_the_touches_scatter():
+    """The stated-error floor (a generalized fit of a grid of the true surface
+    to the deviating model, the error stated) is what the statement allows
+    exact touches; a session's touches scatter, and on the same grid white
+    noise along the normals can only cost accuracy there (the paper's
+    0.3 mm, three seeded draws)."""
+    from analysis.registration_generalization import stated_error_floor
+
+    assert stated_error_floor("bean", 0, 0.0, 0.3e-3) == 0.0
+    exact = stated_error_floor("bean", 0, 0.3, 0.0, n=8)
+    noisy = stated_error_floor("bean", 0, 0.3, 0.3e-3, draws=3, n=8)
+    assert 0.01 < exact < noisy
