@@ -24,6 +24,7 @@ import argparse
 import csv
 import dataclasses
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -454,6 +455,16 @@ def main(argv=None):
     from models.scenarios import scenario_names
 
     names = args.scenarios or scenario_names(SCENARIOS_FILE)
+    problems = _unloadable(names)
+    if problems:
+        # Before any session: a missing mesh would otherwise fail each of
+        # that organ's sessions, minutes in, as a "failed" row.
+        print(
+            "error: " + "; ".join(problems) + ". Leave those organs out (--scenarios with the "
+            "others), or put the data where the scenario's mesh_file says",
+            file=sys.stderr,
+        )
+        return 2
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     logs = args.from_logs or args.logs or os.path.join(args.out, "logs")
     os.makedirs(logs, exist_ok=True)
@@ -500,6 +511,21 @@ def main(argv=None):
             f"{time.perf_counter() - t0:.0f} s on {args.workers} workers."
         )
     return _write(args.out, rows, header)
+
+
+def _unloadable(names):
+    """What is wrong with each benchmark scenario that does not load (its
+    organ's mesh file missing, a field out of range), as ``ScenarioError`` says."""
+    from models.errors import ScenarioError
+    from models.scenarios import load_scenario
+
+    problems = []
+    for name in names:
+        try:
+            load_scenario(f"{SCENARIOS_FILE}:{name}")
+        except ScenarioError as err:
+            problems.append(str(err))
+    return problems
 
 
 def _write_csv(path, rows):

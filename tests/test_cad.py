@@ -104,3 +104,21 @@ def test_the_stated_error_floor_rises_with_the_touches_scatter():
     exact = stated_error_floor("bean", 0, 0.3, 0.0, n=8)
     noisy = stated_error_floor("bean", 0, 0.3, 0.3e-3, draws=3, n=8)
     assert 0.01 < exact < noisy
+
+
+def test_the_benchmark_names_an_organ_it_cannot_load_first(tmp_path, monkeypatch, capsys):
+    """A benchmark organ whose mesh is not where its scenario says (the shared
+    data absent) is a clear error up front, not minutes of failed sessions."""
+    import analysis.registration_generalization as gen
+
+    scenarios = tmp_path / "organs.yaml"
+    scenarios.write_text(
+        'missing_liver:\n  organ:\n    generator: ""\n    mesh_file: nowhere/liver.obj\n'
+    )
+    monkeypatch.setattr(gen, "SCENARIOS_FILE", str(scenarios))
+    out = tmp_path / "out"
+    assert gen.main(["--scenarios", "missing_liver", "--seeds", "1", "--out", str(out)]) == 2
+    message = capsys.readouterr().err
+    assert "missing_liver" in message and "mesh_file" in message and "does not exist" in message
+    assert "--scenarios" in message
+    assert not out.exists()
