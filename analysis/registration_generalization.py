@@ -48,16 +48,27 @@ def model_error_floor(name, seed, deviation_mm):
     touches on that part of the organ can be expected to do better: the
     model's error there reads as a pose.
     """
-    from models.cad import CadConfig, cad_model
-    from models.scenarios import load_scenario, organ_mesh, realize_pose
     from systems.estimation.surface import SurfaceModel
 
     if deviation_mm == 0:
         return 0.0
-    scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
-    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
-    cad = SurfaceModel(cad_model(mesh, CadConfig(deviation_m=deviation_mm * 1e-3), seed))
-    return _cad_error_floor(scenario, mesh, cad)
+    scenario, mesh = _drawn(name, "none", seed)
+    _, cad = _deviating_cad(mesh, seed, deviation_mm)
+    return _cad_error_floor(scenario, mesh, SurfaceModel(cad))
+
+
+def _deviating_cad(mesh, seed, deviation_mm):
+    """The seed's CAD model of ``mesh`` deviating by ``deviation_mm``: (its
+    ``CadConfig``, the model's trimesh)."""
+    from models.cad import CadConfig, cad_model
+
+    config = CadConfig(deviation_m=deviation_mm * 1e-3)
+    return config, cad_model(mesh, config, seed)
+
+
+def _floor_rng(seed, deviation_mm):
+    """The seeded draws of the touches' noise for one organ's floor at one deviation."""
+    return np.random.default_rng([seed, round(deviation_mm * 1e3)])
 
 
 def _true_surface_grid(scenario, mesh, n):
@@ -101,18 +112,14 @@ GLS_FLOOR_DRAWS = 3
 
 def stated_error_floor(name, seed, deviation_mm, touch_noise_m=0.0, draws=GLS_FLOOR_DRAWS, n=None):
     """``_gls_floor`` of a benchmark organ, seed and deviation, mm (0 for an exact model)."""
-    from models.cad import CadConfig, cad_model
-    from models.scenarios import load_scenario, organ_mesh, realize_pose
     from systems.estimation.surface import SurfaceModel
 
     if deviation_mm == 0:
         return 0.0
-    scenario = realize_pose(load_scenario(f"{SCENARIOS_FILE}:{name}"), seed)
-    mesh = organ_mesh(scenario, base_dir=os.path.dirname(SCENARIOS_FILE))
-    config = CadConfig(deviation_m=deviation_mm * 1e-3)
-    cad = cad_model(mesh, config, seed)
+    scenario, mesh = _drawn(name, "none", seed)
+    config, cad = _deviating_cad(mesh, seed, deviation_mm)
     stated = _stated(mesh, cad, config)
-    rng = np.random.default_rng(seed)
+    rng = _floor_rng(seed, deviation_mm)
     return _gls_floor(
         scenario, mesh, SurfaceModel(cad), stated, touch_noise_m, draws, rng, n or GLS_FLOOR_GRID_N
     )
@@ -265,7 +272,6 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
 def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floor=False):
     """A session log registered again, from the paper's guess, to the exact
     and the deviating CAD models: the rows (robust and CMU on the exact one)."""
-    from models.cad import CadConfig, cad_model
     from models.scenarios import X_CR
     from systems.estimation.errors import RegistrationError
     from systems.estimation.registration import register
@@ -275,9 +281,9 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
         scenario, mesh = _drawn(name, noise, seed)
     X_true = X_CR(scenario)
     rows = []
+    exact = None  # the robust registration to the exact model, once made
     for deviation in DEVIATIONS_MM:
-        config = CadConfig(deviation_m=deviation * 1e-3)
-        cad = cad_model(mesh, config, seed)
+        config, cad = _deviating_cad(mesh, seed, deviation)
         surface = SurfaceModel(cad)
         # The deviating model's own floor, here where the organ and the
         # model are already made (and in the workers).
@@ -292,12 +298,18 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
                 gls_floor = _gls_floor(scenario, mesh, surface, stated)
             # ... and one of as many touches as this session's, at their own
             # scatter (the residual of its registration to the exact model).
-            scatter = rows[0].get("residual_mm") if rows else None
+            scatter = exact.get("residual_mm") if exact else None
             if stated_floor and scatter:
-                rng = np.random.default_rng([seed, int(deviation * 1e3)])
-                side = max(4, round(np.sqrt(rows[0]["usable"])))
+                side = max(4, round(np.sqrt(exact["usable"])))
                 noisy_floor = _gls_floor(
-                    scenario, mesh, surface, stated, scatter * 1e-3, GLS_FLOOR_DRAWS, rng, side
+                    scenario,
+                    mesh,
+                    surface,
+                    stated,
+                    scatter * 1e-3,
+                    GLS_FLOOR_DRAWS,
+                    _floor_rng(seed, deviation),
+                    side,
                 )
         # The deviating model registered twice: its error stated, and not (what
         # the trust flag can see in the touches alone).
@@ -313,6 +325,8 @@ def reregister(name, noise, seed, records, scenario=None, mesh=None, stated_floo
             rows[-1]["model_floor_mm"] = floor
             rows[-1]["gls_floor_mm"] = gls_floor
             rows[-1]["gls_noisy_floor_mm"] = noisy_floor
+            if kind == "robust" and not deviation:
+                exact = rows[-1]
     return rows
 
 
