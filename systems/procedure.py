@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from systems.estimation.probe_log import ProbeRecord
-from systems.estimation.touch import DEFAULT_PRIOR_LOG_ODDS
 
 
 @dataclass
@@ -68,14 +67,6 @@ class ProbingConfig:
     # rose from 0.17 to 0.29 mm with four touches 0.6 to 1.1 mm in: 2 stays.
     touch_fit_extra: float = 2.0
     touch_onset_power: float = 2.0
-    # ... and how strongly that law is preferred: the onset is averaged over
-    # it and steeper or gentler ones, weighted by how well each fits
-    # (systems.estimation.touch: over a stiff inclusion under a soft layer
-    # the rise bends to a steep law, and the configured law alone reads the
-    # touch at the bend, about 0.9 mm deep on the shared liver). The
-    # configured law's prior log odds against each other law; inf: that law
-    # alone, as before.
-    touch_onset_prior_log_odds: float = DEFAULT_PRIOR_LOG_ODDS
     # Step 4: the depth steps along -n from the touch, m, and their number.
     step_m: float = 0.3e-3
     n_steps: int = 10
@@ -130,13 +121,7 @@ class ProbingConfig:
                 raise ValueError(f"{label}.{name}: {value} must be positive")
         if self.n_steps < 2:
             raise ValueError(f"{label}.n_steps: {self.n_steps}: a line fit needs 2 steps or more")
-        for name in (
-            "contact_tolerance_N",
-            "retreat_m",
-            "force_noise_N",
-            "position_noise_m",
-            "touch_onset_prior_log_odds",
-        ):
+        for name in ("contact_tolerance_N", "retreat_m", "force_noise_N", "position_noise_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{label}.{name}: must not be negative")
         if self.force_limit_N <= self.contact_force_N:

@@ -372,14 +372,6 @@ class QuasistaticProber(LeafSystem):
             forces.append(sample)
             window = (window + [sample])[-3:]
             if len(window) == 3 and np.mean(window) > self._touch * touch_extra(c):
-                onset = advance[-1]  # too few samples to fit: the threshold's touch
-                if len(advance) >= 5:
-                    onset = touch_onset(
-                        advance,
-                        forces,
-                        c.touch_onset_power,
-                        prior_log_odds=c.touch_onset_prior_log_odds,
-                    )
-                return u_start - onset, len(advance)
+                return u_start - touch_onset(advance, forces, c.touch_onset_power), len(advance)
             u -= self._touch_step
         return None

@@ -337,13 +337,8 @@ class ProbeSequencer(LeafSystem):
                 s["approach_f"].append(window[-1])
             if s["armed"] and full and np.mean(window) > self._touch * self._touch_extra:
                 onset = s["approach_s"][-1]
-                if self._touch_extra > 1 and len(s["approach_s"]) >= 5:
-                    onset = touch_onset(
-                        s["approach_s"],
-                        s["approach_f"],
-                        c.touch_onset_power,
-                        prior_log_odds=c.touch_onset_prior_log_odds,
-                    )
+                if self._touch_extra > 1 and len(s["approach_s"]) >= 4:
+                    onset = touch_onset(s["approach_s"], s["approach_f"], c.touch_onset_power)
                 # The set point's line at the onset (back along n by how far
                 # past it the press went), offset as the readings say.
                 s["touch"] = touch_position(
