@@ -7,6 +7,7 @@ from conftest import paper_targets
 from models.cad import CadConfig, cad_model
 from models.organs import phantom_organ
 from systems.estimation.metrics import registration_rms
+from systems.estimation.point_to_plane import CadError, TrustLimits
 from systems.estimation.registration import register
 from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex, simulate_probes
@@ -80,6 +81,44 @@ def test_a_mismatched_cad_costs_accuracy_and_the_uncertainty_says_so(organ):
     plain = register(cad, records).uncertainty
     assert plain.residual_correlation > 0.5
     assert any("correlate" in r for r in plain.reasons)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_stated_cad_error_is_checked_against_the_residuals(organ, seed):
+    """Told the model's error, the registration expects smooth residuals and
+    does not flag them; told a third of it, the residuals' smooth part is
+    larger than the statement allows, and the flag says so (its bound trusts
+    the statement, and is then about half the right one's)."""
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
+    records = [
+        r
+        for r in simulate_probes(SurfaceModel(organ), PAPER_X_CR, targets, 500.0)
+        if r.status == "ok"
+    ]
+    points = np.vstack([r.positions for r in records])
+    config = CadConfig(deviation_m=1e-3)
+    model = cad_model(organ, config, seed=seed)
+    d = np.einsum("ij,ij->i", model.vertices - organ.vertices, organ.vertex_normals)
+    rms = float(np.sqrt(np.mean(d**2)))
+    cad = SurfaceModel(model)
+
+    def registered(stated_rms):
+        error = CadError(stated_rms, tuple(config.wavelength_range_m))
+        result = register(cad, records, cad_error=error)
+        return result.uncertainty, registration_rms(result.transform, PAPER_X_CR, points)
+
+    right, achieved = registered(rms)
+    assert right.residual_correlation > 0.5
+    assert right.trusted, right.reasons
+    assert achieved < right.rms_bound_m
+    under, achieved = registered(rms / 3)
+    assert any("more than stated" in r for r in under.reasons)
+    assert under.rms_bound_m < 0.6 * right.rms_bound_m
+
+
+def test_a_bad_limit_on_the_stated_error_is_named():
+    with pytest.raises(ValueError, match="max_smooth_to_stated"):
+        TrustLimits(max_smooth_to_stated=0).validate()
 
 
 def test_the_cad_error_floor_is_zero_for_an_exact_model_and_grows_with_the_deviation():

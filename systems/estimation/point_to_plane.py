@@ -477,6 +477,20 @@ class TrustLimits:
     # residuals are above min_residual_m (the simulated tissue's own mesh
     # leaves a few hundredths of a mm).
     max_residual_correlation: float = 0.5
+    # With a CAD error stated (``CadError``), smooth residuals are what the
+    # statement predicts, and its cost is in the bound: the check is then
+    # whether the statement holds. The residuals' smooth part (their RMS
+    # times the square root of that correlation, the share of their
+    # variance neighbours hold in common) is what the model's error leaves
+    # after the rigid fit, at most about the stated RMS; above this many
+    # times it, the model differs from the organ more than stated. 1.5: on
+    # the registration benchmark's logs of seeds 60-61 (bean and the 30 mm
+    # ellipsoid, noise-free and at the paper's noise, 16 registrations with
+    # their error stated right) the ratio was 0.71-1.04 where the run was
+    # not already flagged by its bound; the bean's 1 mm models stated as
+    # 0.3 mm gave 2.21-2.65, runs of 0.98-2.01 mm that the bound alone
+    # (0.69-0.96 mm) would have vouched for.
+    max_smooth_to_stated: float = 1.5
     neighbours: int = 3
     neighbour_radius_m: float = 8e-3
     min_residual_m: float = 0.05e-3
@@ -488,6 +502,10 @@ class TrustLimits:
             raise ValueError(f"{label}.min_sigma_m: {self.min_sigma_m} must not be negative (m)")
         if not 0 < self.confidence < 1:
             raise ValueError(f"{label}.confidence: {self.confidence} must be within (0, 1)")
+        if not self.max_smooth_to_stated > 0:
+            raise ValueError(
+                f"{label}.max_smooth_to_stated: {self.max_smooth_to_stated} must be positive"
+            )
         return self
 
 
@@ -624,7 +642,22 @@ def pose_uncertainty(
     )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
-    if correlation > limits.max_residual_correlation and scale > limits.min_residual_m:
+    if stated:
+        # The model's error was stated: smooth residuals are expected; are
+        # they as small as stated?
+        smooth = np.sqrt(max(correlation, 0.0)) * float(np.sqrt(np.mean(r**2)))
+        if (
+            smooth > limits.max_smooth_to_stated * cad_error.rms_m
+            and scale > limits.min_residual_m
+        ):
+            reasons.append(
+                f"the residuals' smooth part ({smooth * 1e3:.3f} mm: neighbouring touches' "
+                f"residuals correlate {correlation:.2f}) is {smooth / cad_error.rms_m:.1f} "
+                f"times the CAD model's stated {cad_error.rms_m * 1e3:.3f} mm RMS error "
+                f"(above {limits.max_smooth_to_stated:g}): the model differs from the organ "
+                "more than stated, or the touches share a bias"
+            )
+    elif correlation > limits.max_residual_correlation and scale > limits.min_residual_m:
         reasons.append(
             f"neighbouring touches' residuals correlate ({correlation:.2f} > "
             f"{limits.max_residual_correlation:g}): the CAD model and the organ differ "
