@@ -1,5 +1,7 @@
 """A CAD model that differs from the organ: its deviation, and what the registration says of it."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import paper_targets
@@ -7,7 +9,7 @@ from conftest import paper_targets
 from models.cad import CadConfig, cad_model
 from models.organs import phantom_organ
 from systems.estimation.metrics import registration_rms
-from systems.estimation.point_to_plane import CadError, TrustLimits
+from systems.estimation.point_to_plane import TrustLimits
 from systems.estimation.registration import register
 from systems.estimation.surface import SurfaceModel
 from systems.estimation.synthetic import PAPER_X_CR, roi_over_apex, simulate_probes
@@ -95,23 +97,25 @@ def test_a_stated_cad_error_is_checked_against_the_residuals(organ, seed):
         for r in simulate_probes(SurfaceModel(organ), PAPER_X_CR, targets, 500.0)
         if r.status == "ok"
     ]
+    from analysis.registration_generalization import _stated
+
     points = np.vstack([r.positions for r in records])
     config = CadConfig(deviation_m=1e-3)
     model = cad_model(organ, config, seed=seed)
-    d = np.einsum("ij,ij->i", model.vertices - organ.vertices, organ.vertex_normals)
-    rms = float(np.sqrt(np.mean(d**2)))
+    # What the benchmark states of a deviating model: its RMS error along
+    # the normals over the organ, and its wavelengths.
+    stated = _stated(organ, model, config)
     cad = SurfaceModel(model)
 
-    def registered(stated_rms):
-        error = CadError(stated_rms, tuple(config.wavelength_range_m))
+    def registered(error):
         result = register(cad, records, cad_error=error)
         return result.uncertainty, registration_rms(result.transform, PAPER_X_CR, points)
 
-    right, achieved = registered(rms)
+    right, achieved = registered(stated)
     assert right.residual_correlation > 0.5
     assert right.trusted, right.reasons
     assert achieved < right.rms_bound_m
-    under, achieved = registered(rms / 3)
+    under, achieved = registered(dataclasses.replace(stated, rms_m=stated.rms_m / 3))
     assert any("more than stated" in r for r in under.reasons)
     assert under.rms_bound_m < 0.6 * right.rms_bound_m
 
