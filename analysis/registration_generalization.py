@@ -257,6 +257,8 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
                 cad_floor_mm=u.cad_floor_rms_m * 1e3,
                 total_floor_mm=u.total_floor_rms_m * 1e3,
                 bound_mm=u.rms_bound_m * 1e3,
+                linear_bound_mm=u.linear_rms_bound_m * 1e3,
+                bootstrap_mm=u.bootstrap_rms_m * 1e3,
                 residual_mm=u.residual_rms_m * 1e3,
                 condition=u.condition_number,
                 trusted=u.trusted,
@@ -348,15 +350,16 @@ def summarize(rows):
     )
     from systems.estimation.point_to_plane import TrustLimits
 
-    limit = TrustLimits().max_rms_m * 1e3
+    limits = TrustLimits()
+    limit = limits.max_rms_m * 1e3
     lines = [
         "| organ | noise | registration | CAD dev. (mm) | runs | median RMS (mm) | 90th pct "
         "| max | median RMS/floor | 90th pct RMS/floor | median RMS/noise floor | untrusted "
-        f"| trusted above {limit:g} mm | failed "
+        f"| trusted above {limit:g} mm | within its {limits.confidence:.0%} bound | failed "
         "| CAD-error floor, median (mm) | stated-error floor, median (mm) "
         "| stated-error floor, the session's touches, median (mm) "
         "| predicted CAD floor, median (mm) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
         rs = [
@@ -367,7 +370,7 @@ def summarize(rows):
         ok = [r for r in rs if r["rms_mm"] is not None]
         if not ok:
             lines.append(
-                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | - | - "
+                f"| {' | '.join(map(str, key))} | {len(rs)} | - | - | - | - | - | - | - | - | - "
                 f"| {len(rs)} | - | - | - | - |"
             )
             continue
@@ -375,11 +378,12 @@ def summarize(rows):
         ratio = rms / np.array([r.get("total_floor_mm") or r["floor_mm"] for r in ok])
         noise_ratio = rms / np.array([r["floor_mm"] for r in ok])
         vouched = sum(bool(r["trusted"]) and r["rms_mm"] > limit for r in ok)
+        covered = sum(r["rms_mm"] <= r["bound_mm"] for r in ok if r.get("bound_mm") is not None)
         lines.append(
             f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {len(rs)} | {np.median(rms):.2f} "
             f"| {np.percentile(rms, 90):.2f} | {rms.max():.2f} | {np.median(ratio):.2f} "
             f"| {np.percentile(ratio, 90):.2f} | {np.median(noise_ratio):.2f} "
-            f"| {sum(not r['trusted'] for r in ok)} | {vouched} "
+            f"| {sum(not r['trusted'] for r in ok)} | {vouched} | {covered}/{len(ok)} "
             f"| {len(rs) - len(ok)} | {_model_floor(ok)} | {_model_floor(ok, 'gls_floor_mm')} "
             f"| {_model_floor(ok, 'gls_noisy_floor_mm')} | {_model_floor(ok, 'cad_floor_mm')} |"
         )

@@ -88,7 +88,7 @@ def test_a_mismatched_cad_costs_accuracy_and_the_uncertainty_says_so(organ):
 @pytest.mark.parametrize("seed", [1, 3])
 def test_a_stated_cad_error_is_checked_against_the_residuals(organ, seed):
     """Told the model's error, the registration expects smooth residuals and
-    does not flag them; told a third of it, the residuals' smooth part is
+    does not flag them for it; told a third of it, the residuals' smooth part is
     larger than the statement allows, and the flag says so (its bound trusts
     the statement, and is then about half the right one's)."""
     targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
@@ -113,7 +113,9 @@ def test_a_stated_cad_error_is_checked_against_the_residuals(organ, seed):
 
     right, achieved = registered(stated)
     assert right.residual_correlation > 0.5
-    assert right.trusted, right.reasons
+    # No reason of the statement's (its bound may still be near the limit:
+    # seed 3's bootstrap quantile is 1.18 mm, its linearized bound 0.96).
+    assert not any("more than stated" in r or "correlate (" in r for r in right.reasons)
     assert achieved < right.rms_bound_m
     under, achieved = registered(dataclasses.replace(stated, rms_m=stated.rms_m / 3))
     assert any("more than stated" in r for r in under.reasons)

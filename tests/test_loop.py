@@ -13,7 +13,7 @@ from systems.estimation.synthetic import (
 )
 
 
-def run(loop, surface, n, seed=0, noise=True):
+def run(loop, surface, n, seed=0, noise=True, first_id=0):
     rng = np.random.default_rng(seed)
     for k in range(n):
         target = loop.next_target()
@@ -23,7 +23,7 @@ def run(loop, surface, n, seed=0, noise=True):
             target[None],
             artery_stiffness,
             rng=rng,
-            first_id=k,
+            first_id=first_id + k,
             **(PAPER_NOISE if noise else {}),
         )
         loop.observe(record)
@@ -107,10 +107,16 @@ def test_the_session_answer_is_a_full_multi_start_not_the_tracked_pose(phantom):
     assert error is None and loop.registration is tracked  # the loop is left as it is
     assert len(final.seed_rms) > 15  # every seed of the multi-start was tried
     assert registration_rms(final.transform, PAPER_X_CR, points) < 0.3e-3
-    # After a full multi-start there is nothing to redo: the same object.
-    for _ in run(loop, phantom, 5, noise=False):
+    # After a full multi-start the answer is the same minimum, its
+    # uncertainty with the bootstrap the running registrations leave out.
+    for _ in run(loop, phantom, 5, noise=False, first_id=25):
         pass
-    assert loop.final_registration()[0] is loop.registration
+    assert loop._full and loop.registration_error is None
+    answer, error = loop.final_registration()
+    assert error is None
+    assert registration_rms(answer.transform, loop.registration.transform, points) < 1e-6
+    assert np.isnan(loop.registration.uncertainty.bootstrap_rms_m)
+    assert answer.uncertainty.bootstrap_rms_m > 0
 
 
 def test_what_the_gp_models_by_default_follows_the_strategy():

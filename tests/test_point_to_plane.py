@@ -96,21 +96,32 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     # The covariance's translation is that of the touches' centroid.
     centroid = np.mean([r.contact_point for r in clean], axis=0)
     rng = np.random.default_rng(7)
-    errors, floors, bounds, plug_in, params = [], [], [], [], []
-    for _ in range(200):
+    errors, floors, bounds, plug_in, params, boot = [], [], [], [], [], []
+    linear = TrustLimits(bootstrap_draws=0)
+    for i in range(200):
         noisy = [
             dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
             for r in clean
         ]
-        result = register(phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma)
+        # The bootstrap on every 20th draw (it registers 32 times).
+        limits = TrustLimits(bootstrap_seed=i) if i % 20 == 0 else linear
+        result = register(
+            phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma, limits=limits
+        )
         errors.append(registration_rms(result.transform, PAPER_X_CR, pts))
         floors.append(result.uncertainty.floor_rms_m)
-        bounds.append(result.uncertainty.rms_bound_m)
+        bounds.append(result.uncertainty.linear_rms_bound_m)
+        if i % 20 == 0:
+            boot.append(result.uncertainty.bootstrap_rms_m)
         params.append(transform_points(result.transform, centroid[None])[0])
-        plug_in.append(register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty)
+        plug_in.append(
+            register(phantom, noisy, initial_guesses=[PAPER_X_CR], limits=linear).uncertainty
+        )
     observed = np.sqrt(np.mean(np.square(errors)))
     predicted = np.mean(floors)
     assert predicted == pytest.approx(observed, rel=0.3)
+    # The parametric bootstrap, drawn about each solution, predicts it too.
+    assert np.sqrt(np.mean(np.square(boot))) == pytest.approx(observed, rel=0.3)
     # The trust flag's 90 % bound against the draws' 90th percentile.
     assert np.mean(bounds) == pytest.approx(np.percentile(errors, 90), rel=0.3)
     assert np.mean(np.array(errors) > np.array(bounds)) < 0.2
@@ -165,6 +176,39 @@ def test_trust_limits_are_checked():
         TrustLimits(confidence=1.0).validate()
     with pytest.raises(ValueError, match="max_rms_m"):
         TrustLimits(max_rms_m=0.0).validate()
+    for draws in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="bootstrap_draws.*whole number"):
+            TrustLimits(bootstrap_draws=draws).validate()
+
+
+def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):
+    """The bootstrap reproduces with its seed, and the bound reported is the
+    larger of the linearized one and the draws' quantile."""
+    records = touches(phantom, PAPER_X_CR, n=40, seed=3, noise=0.3e-3)
+    one, again, other = (
+        register(phantom, records, limits=TrustLimits(bootstrap_seed=s)).uncertainty
+        for s in (0, 0, 1)
+    )
+    assert one.bootstrap_rms_m == again.bootstrap_rms_m
+    assert one.bootstrap_rms_m != other.bootstrap_rms_m
+    assert one.rms_bound_m >= one.linear_rms_bound_m
+    assert one.bootstrap_rms_m == pytest.approx(one.floor_rms_m, rel=0.5)
+    summary = one.summary()
+    assert summary["bootstrap_rms_mm"] == pytest.approx(one.bootstrap_rms_m * 1e3)
+    assert summary["linear_rms_bound_mm"] == pytest.approx(one.linear_rms_bound_m * 1e3)
+    # Without draws, the linearized bound alone.
+    plain = register(phantom, records, limits=TrustLimits(bootstrap_draws=0)).uncertainty
+    assert np.isnan(plain.bootstrap_rms_m) and plain.rms_bound_m == plain.linear_rms_bound_m
+    # A limit between the linearized bound and the draws' quantile: the
+    # bootstrap's reason says so.
+    # (Here, 40 touches at 0.3 mm, the quantile is 0.60 mm, the linearized
+    # bound 0.55 mm.)
+    assert one.rms_bound_m > 1.05 * one.linear_rms_bound_m
+    between = 0.5 * (one.linear_rms_bound_m + one.rms_bound_m)
+    flagged = register(phantom, records, limits=TrustLimits(max_rms_m=between)).uncertainty
+    assert not flagged.trusted
+    (reason,) = flagged.reasons
+    assert "registrations of touches drawn at the solution" in reason
 
 
 def random_waves(points, rms, wavelength_range, rng, n_waves=64):
@@ -194,7 +238,12 @@ def test_a_stated_cad_error_predicts_what_it_costs_the_pose(phantom):
             dataclasses.replace(r, contact_point=r.contact_point + di * r.normal)
             for r, di in zip(clean, d, strict=True)
         ]
-        kwargs = dict(initial_guesses=[PAPER_X_CR], touch_bias_prior_m=None, noise_m=noise)
+        kwargs = dict(
+            initial_guesses=[PAPER_X_CR],
+            touch_bias_prior_m=None,
+            noise_m=noise,
+            limits=TrustLimits(bootstrap_draws=0),
+        )
         T = register(phantom, moved, cad_error=stated, **kwargs).transform
         gls.append(registration_rms(T, PAPER_X_CR, pts))
         ols.append(registration_rms(register(phantom, moved, **kwargs).transform, PAPER_X_CR, pts))

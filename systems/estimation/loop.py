@@ -28,7 +28,7 @@ C the CAD frame; the registration estimates X_CR.
 """
 
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,7 +44,7 @@ from systems.estimation.errors import check_wavelength_range
 from systems.estimation.gp import StiffnessGP
 from systems.estimation.information import pose_information, probe_information_gain
 from systems.estimation.planner import ProbePlanner
-from systems.estimation.point_to_plane import CadError
+from systems.estimation.point_to_plane import CadError, TrustLimits
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
     REGISTRATION_METHODS,
@@ -401,8 +401,11 @@ class PalpationLoop:
             *default_initial_guesses(self.registration.transform, points),
         ]
 
-    def _try_register(self, usable, seeds):
+    def _try_register(self, usable, seeds, final=False):
+        # The running registrations, one a probe, take the linearized bound
+        # alone; the session's answer adds the bootstrap's (about 0.3-1.5 s).
         c = self.config
+        limits = None if final else replace(TrustLimits(), bootstrap_draws=0)
         try:
             result = register(
                 self.surface,
@@ -411,6 +414,7 @@ class PalpationLoop:
                 initial_guesses=seeds,
                 deformation=c.deformation,
                 cad_error=c.cad_error(),
+                limits=limits,
             )
             return result, None
         except RegistrationError as err:
@@ -425,16 +429,18 @@ class PalpationLoop:
         session's answer is therefore a full multi-start on every usable
         record (``_full_seeds``: about the identity and the running
         estimate), unless the last registration already was one. The loop
-        itself is left as it is.
+        itself is left as it is. The answer's uncertainty adds the
+        parametric bootstrap (``TrustLimits.bootstrap_draws``) that the
+        running registrations leave out, so it is always registered anew.
 
         Returns:
             (RegistrationResult or None, its error message or None): the
             running ones when there is nothing to register.
         """
         usable = distinct([r for r in self.records if is_usable(r)])
-        if self.surface is None or self._full or len(usable) < self.config.register_from:
+        if self.surface is None or len(usable) < self.config.register_from:
             return self.registration, self.registration_error
-        return self._try_register(usable, self._full_seeds(usable))
+        return self._try_register(usable, self._full_seeds(usable), final=True)
 
     def stiffness_map(self):
         """Posterior mean and std on the candidate grid, N/m."""

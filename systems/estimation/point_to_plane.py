@@ -373,7 +373,11 @@ class PoseUncertainty:
             than ``TrustLimits.min_sigma_m``), m. The trust flag compares this,
             not the mean, with its limit: an RMS is a sum of a few squared
             pose errors, so a mean of 0.6 mm still leaves one run in four
-            or five above 1 mm.
+            or five above 1 mm. With ``TrustLimits.bootstrap_draws``, the
+            larger of that and the parametric bootstrap's quantile.
+        linear_rms_bound_m: The linearized bound alone, m.
+        bootstrap_rms_m: The bootstrap's RMS registration error
+            (``bootstrap_rms``), m; NaN without it.
         confidence: The probability ``rms_bound_m`` is stated at.
         transform: The X_CR it describes: the chosen minimum, or with
             ``mean`` the minima's posterior mean (``minima_mean``); the
@@ -398,6 +402,8 @@ class PoseUncertainty:
     cad_floor_rms_m: float = 0.0
     ambiguity_rms_m: float = 0.0
     rms_bound_m: float = float("nan")
+    linear_rms_bound_m: float = float("nan")
+    bootstrap_rms_m: float = float("nan")
     confidence: float = float("nan")
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
@@ -435,6 +441,8 @@ class PoseUncertainty:
             "ambiguity_rms_mm": self.ambiguity_rms_m * 1e3,
             "total_floor_rms_mm": self.total_floor_rms_m * 1e3,
             "rms_bound_mm": self.rms_bound_m * 1e3,
+            "linear_rms_bound_mm": self.linear_rms_bound_m * 1e3,
+            "bootstrap_rms_mm": self.bootstrap_rms_m * 1e3,
             "rms_bound_confidence": self.confidence,
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
@@ -494,6 +502,30 @@ class TrustLimits:
     neighbours: int = 3
     neighbour_radius_m: float = 8e-3
     min_residual_m: float = 0.05e-3
+    # The bound is also read off a parametric bootstrap of the registration
+    # (Efron and Tibshirani 1993, ch. 6): this many sets of touches drawn at
+    # the solution, on the CAD surface moved along its normals by the fitted
+    # touch bias and by noise of the residuals' scale (at least min_sigma_m,
+    # and with a stated CAD error's covariance), each registered again from
+    # the solution; the bound is the larger of the linearized one and the
+    # draws' RMS quantile at ``confidence``. The linearized covariance (as
+    # Censi's closed form, which Brossard, Bonnabel and Barrau 2020 found
+    # optimistic) misses how far a curved, flat-bottomed valley lets the
+    # pose go. On the registration benchmark's session logs (of 90e2f94 and
+    # d7316f3; 7 organs, the paper's noise, exact CAD), registered again,
+    # the draws' RMS was a median 1.08 times
+    # the linearized floor (0.85-1.91) over seeds 0-7 and 1.15 (0.78-1.60)
+    # over seeds 8-11, held out; the 90 % bound covered the true error in
+    # 0.84 of the runs of seeds 0-7 (linearized: 0.77) and all 28 of seeds
+    # 8-11 (0.89). It flags 8 of those 84 runs more, at 0.40-1.03 mm. What
+    # it cannot see is an error the model lacks: of the 4 runs the
+    # linearized bound vouched for above 1 mm it caught one (shared liver,
+    # seed 7, 1.03 mm); the shared liver's seeds 0 and 3 (1.76 and 1.48 mm:
+    # its tumour's touch bias against the linear model) draw 0.91 and 0.79.
+    # 0: the linearized bound alone (a session's running registrations, one
+    # a probe).
+    bootstrap_draws: int = 32
+    bootstrap_seed: int = 0
 
     def validate(self, label="limits"):
         if not self.max_rms_m > 0:
@@ -505,6 +537,12 @@ class TrustLimits:
         if not self.max_smooth_to_stated > 0:
             raise ValueError(
                 f"{label}.max_smooth_to_stated: {self.max_smooth_to_stated} must be positive"
+            )
+        draws = self.bootstrap_draws
+        if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 0:
+            raise ValueError(
+                f"{label}.bootstrap_draws: {draws!r} must be a whole number, 0 or more "
+                "(0: no bootstrap, the linearized bound alone)"
             )
         return self
 
@@ -640,6 +678,25 @@ def pose_uncertainty(
     bound = rms_quantile(
         covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima
     )
+    bootstrap = np.zeros(0)
+    if limits.bootstrap_draws:
+        bootstrap = bootstrap_rms(
+            surface,
+            Q,
+            n,
+            T,
+            P_R,
+            max(sigma, limits.min_sigma_m),
+            limits.bootstrap_draws,
+            limits.bootstrap_seed,
+            z=z if with_bias else None,
+            beta=beta,
+            bias_prior_m=bias_prior_m,
+            cad_covariance=K if stated else None,
+        )
+    bootstrap_bound = (
+        float(np.quantile(bootstrap, limits.confidence)) if len(bootstrap) else float("nan")
+    )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if stated:
@@ -662,6 +719,14 @@ def pose_uncertainty(
             f"neighbouring touches' residuals correlate ({correlation:.2f} > "
             f"{limits.max_residual_correlation:g}): the CAD model and the organ differ "
             "smoothly, or the touches share a bias"
+        )
+    if bootstrap_bound > max(bound, limits.max_rms_m):
+        reasons.append(
+            f"the registration RMS may exceed {limits.max_rms_m * 1e3:g} mm: "
+            f"{limits.confidence:.0%} of {len(bootstrap)} registrations of touches drawn at the "
+            f"solution (its noise and bias) are within {bootstrap_bound * 1e3:.2f} mm of it "
+            f"(the linearized bound {bound * 1e3:.2f} mm): the pose lies in a valley that "
+            "lets it go further than its curvature says"
         )
     if bound > limits.max_rms_m:
         parts = []
@@ -709,13 +774,87 @@ def pose_uncertainty(
         touch_bias_std_m=float(np.sqrt(full[6, 6])) if with_bias else float("nan"),
         cad_floor_rms_m=cad_floor,
         ambiguity_rms_m=spread,
-        rms_bound_m=bound,
+        rms_bound_m=max(bound, bootstrap_bound) if len(bootstrap) else bound,
+        linear_rms_bound_m=bound,
+        bootstrap_rms_m=(
+            float(np.sqrt(np.mean(bootstrap**2))) if len(bootstrap) else float("nan")
+        ),
         confidence=limits.confidence,
         transform=estimate[0],
         beta_m=estimate[1],
         minima_weights=minima[0],
         estimate="mean" if use_mean else "mode",
     )
+
+
+def bootstrap_rms(
+    surface,
+    Q,
+    normals,
+    T,
+    points,
+    sigma,
+    draws,
+    seed,
+    z=None,
+    beta=0.0,
+    bias_prior_m=None,
+    cad_covariance=None,
+):
+    """The registration RMS of a parametric bootstrap about the solution T, m.
+
+    Each draw puts the touches on the CAD surface where T reads them (their
+    closest points Q, outward normals in C), moves them along the normals by
+    the fitted touch bias beta z and by white noise of ``sigma`` (and, with
+    ``cad_covariance``, by the stated CAD error's correlated part), and
+    registers them again from T, as the final polish does (least squares,
+    generalized under a stated error); its RMS displacement of ``points``
+    from T is one sample of the estimator's own error (Efron and Tibshirani
+    1993, ch. 6). ``TrustLimits.bootstrap_draws``: why.
+
+    Args:
+        Q, normals: (k, 3) the touches' closest points on the CAD surface
+            and its outward normals there, in C (``point_to_plane_residuals``
+            at T).
+        T: 4x4 X_CR at the solution.
+        points: (n, 3) the probed points in R, m.
+        sigma: The touches' noise along the normal, m.
+        draws, seed: How many draws, and the seed of their generator.
+        z, beta, bias_prior_m: The touch bias term (None: none).
+        cad_covariance: (k, k) the stated CAD error's covariance between the
+            touches, m^2; None: the model taken as exact.
+
+    Returns:
+        (draws,) RMS displacements, m.
+    """
+    rng = np.random.default_rng(seed)
+    T = np.asarray(T, dtype=float)
+    k = len(Q)
+    on_surface = transform_points(np.linalg.inv(T), Q)
+    n_R = np.asarray(normals, dtype=float) @ T[:3, :3]
+    offset = np.zeros(k) if z is None else float(beta) * np.asarray(z, dtype=float)
+    covariance, L = None, None
+    if cad_covariance is not None:
+        covariance = sigma**2 * np.eye(k) + np.asarray(cad_covariance, dtype=float)
+        L = np.linalg.cholesky(covariance)
+    out = np.empty(draws)
+    for i in range(draws):
+        e = rng.standard_normal(k)
+        e = sigma * e if L is None else L @ e
+        A = on_surface + n_R * (offset + e)[:, None]
+        Tb = refine_point_to_plane(
+            surface,
+            A,
+            T,
+            scale=sigma,
+            robust=False,
+            z=z,
+            beta=beta,
+            bias_prior_m=bias_prior_m if z is not None else None,
+            covariance=covariance,
+        )[0]
+        out[i] = registration_rms(Tb, T, points)
+    return out
 
 
 def _rms_displacement(covariance, d):
@@ -972,11 +1111,14 @@ def refine_point_to_plane(
         if robust:
             raise ValueError("generalized least squares (covariance) is for robust=False")
         L = np.linalg.cholesky(np.asarray(covariance, dtype=float))
+        # The whitening L^-1 once, a product each step (a triangular solve
+        # a step took most of a bootstrap's time).
+        L = solve_triangular(L, np.eye(len(L)), lower=True)
         # Whitened residuals have unit variance: the prior's scale is 1.
         scale = 1.0
 
     def whiten(x):
-        return x if L is None else solve_triangular(L, x, lower=True)
+        return x if L is None else L @ x
 
     def evaluate(T, beta):
         Q, n, r = point_to_plane_residuals(surface, A, T)
