@@ -401,7 +401,7 @@ def _read_rows(path):
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
     numeric |= {"model_floor_mm", "gls_floor_mm", "gls_noisy_floor_mm"}
     numeric |= {"cad_floor_mm", "total_floor_mm"}
-    numeric |= {"bound_mm"}
+    numeric |= {"bound_mm", "linear_bound_mm", "bootstrap_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
@@ -454,6 +454,13 @@ def main(argv=None):
         help="also the stated-error floors of each deviating CAD model (a generalized "
         "multi-start on a dense grid of the true surface, its touches exact and at the "
         "session's own scatter: about 2 min an organ, noise and seed)",
+    )
+    parser.add_argument(
+        "--floors-from",
+        metavar="CSV",
+        help="the stated-error floors of an earlier run's CSV (of the same sessions) where "
+        "this run computes none: they depend on the organ, the deviating model and the "
+        "session's scatter, not on the registration's uncertainty",
     )
     parser.add_argument(
         "--table-from",
@@ -521,6 +528,10 @@ def main(argv=None):
             f"{seeds.start}-{seeds.stop - 1}), the quasistatic EI sessions' logs of {logs} "
             f"registered again in {time.perf_counter() - t0:.0f} s on {args.workers} workers."
         )
+    if args.floors_from:
+        taken = take_floors(rows, _read_rows(args.floors_from))
+        header += f" The stated-error floors of {taken} runs from {args.floors_from}."
+
     else:
         _write_csv(os.path.join(logs, "sessions.csv"), sessions)
         header = (
@@ -552,6 +563,30 @@ def _write_csv(path, rows):
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
+
+
+def take_floors(rows, earlier):
+    """Each run's stated-error floors from the same run of ``earlier`` rows
+    (organ, noise, seed, registration, CAD deviation), where it has none.
+
+    Returns:
+        How many runs took them.
+    """
+    keys = ("gls_floor_mm", "gls_noisy_floor_mm")
+
+    def key(r):
+        return (r["organ"], r["noise"], int(r["seed"]), r["registration"], r["cad_deviation_mm"])
+
+    floors = {key(r): r for r in earlier if any(r.get(k) is not None for k in keys)}
+    taken = 0
+    for r in rows:
+        source = floors.get(key(r))
+        if source is None or any(r.get(k) is not None for k in keys):
+            continue
+        for k in keys:
+            r[k] = source.get(k)
+        taken += 1
+    return taken
 
 
 def _share_gls_floors(rows):

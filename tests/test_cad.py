@@ -167,3 +167,26 @@ def test_the_benchmark_names_an_organ_it_cannot_load_first(tmp_path, monkeypatch
     assert "missing_liver" in message and "mesh_file" in message and "does not exist" in message
     assert "--scenarios" in message
     assert not out.exists()
+
+
+def test_an_earlier_runs_stated_error_floors_fill_only_the_same_runs_without_them():
+    from analysis.registration_generalization import take_floors
+
+    def run(seed, deviation, floor=None, kind="robust"):
+        return dict(
+            organ="bean",
+            noise="paper",
+            seed=seed,
+            registration=kind,
+            cad_deviation_mm=deviation,
+            gls_floor_mm=floor,
+            gls_noisy_floor_mm=None if floor is None else 2 * floor,
+        )
+
+    earlier = [run(0, 0.3, 0.5), run(1, 0.3, 0.7), run(0, 1.0, 1.5, "robust_unstated")]
+    rows = [run(0, 0.3), run(1, 0.3, 0.9), run(2, 0.3), run(0, 1.0, kind="robust")]
+    assert take_floors(rows, earlier) == 1
+    assert rows[0]["gls_floor_mm"] == 0.5 and rows[0]["gls_noisy_floor_mm"] == 1.0
+    assert rows[1]["gls_floor_mm"] == 0.9  # its own kept
+    assert rows[2]["gls_floor_mm"] is None  # no such earlier run
+    assert rows[3]["gls_floor_mm"] is None  # another registration's
