@@ -28,7 +28,7 @@ C the CAD frame; the registration estimates X_CR.
 """
 
 import typing
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -405,7 +405,7 @@ class PalpationLoop:
         # The running registrations, one a probe, take the linearized bound
         # alone; the session's answer adds the bootstrap's (about 0.3-1.5 s).
         c = self.config
-        limits = None if final else replace(TrustLimits(), bootstrap_draws=0)
+        limits = None if final else TrustLimits(bootstrap_draws=0)
         try:
             result = register(
                 self.surface,
@@ -428,10 +428,10 @@ class PalpationLoop:
         wrong basin nor knows the other minima its uncertainty counts. A
         session's answer is therefore a full multi-start on every usable
         record (``_full_seeds``: about the identity and the running
-        estimate), unless the last registration already was one. The loop
-        itself is left as it is. The answer's uncertainty adds the
-        parametric bootstrap (``TrustLimits.bootstrap_draws``) that the
-        running registrations leave out, so it is always registered anew.
+        estimate), even when the last registration was one: the answer's
+        uncertainty adds the parametric bootstrap
+        (``TrustLimits.bootstrap_draws``) that the running registrations
+        leave out. The loop itself is left as it is.
 
         Returns:
             (RegistrationResult or None, its error message or None): the

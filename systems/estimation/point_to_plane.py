@@ -513,9 +513,9 @@ class TrustLimits:
     # optimistic) misses how far a curved, flat-bottomed valley lets the
     # pose go. On the registration benchmark's session logs (of 90e2f94 and
     # d7316f3; 7 organs, the paper's noise, exact CAD), registered again,
-    # the draws' RMS was a median 1.08 times
-    # the linearized floor (0.85-1.91) over seeds 0-7 and 1.15 (0.78-1.60)
-    # over seeds 8-11, held out; the 90 % bound covered the true error in
+    # the draws' RMS was a median 1.08 times the linearized floor
+    # (0.85-1.91) over seeds 0-7 and 1.15 (0.78-1.60) over seeds 8-11,
+    # held out; the 90 % bound covered the true error in
     # 0.84 of the runs of seeds 0-7 (linearized: 0.77) and all 28 of seeds
     # 8-11 (0.89). It flags 8 of those 84 runs more, at 0.40-1.03 mm. What
     # it cannot see is an error the model lacks: of the 4 runs the
