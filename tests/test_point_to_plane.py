@@ -211,6 +211,31 @@ def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):
     assert "registrations of touches drawn at the solution" in reason
 
 
+def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_misses(phantom):
+    """20 touches on a 16 mm patch at 0.3 mm of noise: the pose's valley is
+    curved enough that the linearized 90 % bound covers the true error in
+    too few of 40 noise draws, and the bootstrap's bound in about 90 %."""
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.008), 20, 0)
+    clean = [r for r in simulate_probes(phantom, PAPER_X_CR, targets, 500.0) if r.status == "ok"]
+    pts = points(clean)
+    sigma = 0.3e-3
+    rng = np.random.default_rng(5)
+    linear, bootstrap = [], []
+    for _ in range(40):
+        noisy = [
+            dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
+            for r in clean
+        ]
+        u = register(phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty
+        error = registration_rms(u.transform, PAPER_X_CR, pts)
+        linear.append(error <= u.linear_rms_bound_m)
+        bootstrap.append(error <= u.rms_bound_m)
+    # Measured: 0.78 and 0.97.
+    assert np.mean(linear) < 0.85
+    assert np.mean(bootstrap) >= 0.85
+    assert np.mean(bootstrap) > np.mean(linear) + 0.1
+
+
 def random_waves(points, rms, wavelength_range, rng, n_waves=64):
     """A draw of the plane-wave field ``CadError`` assumes, of variance rms^2."""
     direction = rng.normal(size=(n_waves, 3))
