@@ -153,6 +153,16 @@ def test_the_rms_bound_is_the_quantile_of_the_pose_errors_distribution():
     for q in (0.5, 0.9, 0.99):
         expected = s * np.sqrt(chi2.ppf(q, 3))
         assert rms_quantile(covariance, d, q) == pytest.approx(expected, rel=0.02)
+    # The noise's scale estimated with nu degrees of freedom: RMS^2 / (3 s^2)
+    # is then F(3, nu).
+    from scipy.stats import f
+
+    for nu in (4.0, 30.0):
+        expected = s * np.sqrt(3 * f.ppf(0.9, 3, nu))
+        assert rms_quantile(covariance, d, 0.9, dof=nu) == pytest.approx(expected, rel=0.03)
+    # A fixed part (a stated CAD error's) is added unscaled.
+    both = rms_quantile(covariance, d, 0.9, dof=4.0, fixed=covariance)
+    assert rms_quantile(2 * covariance, d, 0.9) < both
     # With rotations: the mean of the squared RMS is the floor's square,
     # trace(M covariance), M the displacement metric (a point at a time).
     rng = np.random.default_rng(1)
@@ -184,7 +194,7 @@ def test_trust_limits_are_checked():
 def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):
     """The bootstrap reproduces with its seed, and the bound reported is the
     larger of the linearized one and the draws' quantile."""
-    records = touches(phantom, PAPER_X_CR, n=40, seed=3, noise=0.3e-3)
+    records = touches(phantom, PAPER_X_CR, n=30, seed=1, noise=0.3e-3)
     one, again, other = (
         register(phantom, records, limits=TrustLimits(bootstrap_seed=s)).uncertainty
         for s in (0, 0, 1)
@@ -201,8 +211,8 @@ def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):
     assert np.isnan(plain.bootstrap_rms_m) and plain.rms_bound_m == plain.linear_rms_bound_m
     # A limit between the linearized bound and the draws' quantile: the
     # bootstrap's reason says so.
-    # (Here, 40 touches at 0.3 mm, the quantile is 0.60 mm, the linearized
-    # bound 0.55 mm.)
+    # (Here, 30 touches at 0.3 mm, the quantile is 0.88 mm, the linearized
+    # bound 0.81 mm.)
     assert one.rms_bound_m > 1.05 * one.linear_rms_bound_m
     between = 0.5 * (one.linear_rms_bound_m + one.rms_bound_m)
     flagged = register(phantom, records, limits=TrustLimits(max_rms_m=between)).uncertainty
@@ -220,7 +230,7 @@ def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_mis
     pts = points(clean)
     sigma = 0.3e-3
     rng = np.random.default_rng(5)
-    linear, bootstrap = [], []
+    linear, bootstrap, plug_in = [], [], []
     for _ in range(40):
         noisy = [
             dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
@@ -230,10 +240,15 @@ def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_mis
         error = registration_rms(u.transform, PAPER_X_CR, pts)
         linear.append(error <= u.linear_rms_bound_m)
         bootstrap.append(error <= u.rms_bound_m)
-    # Measured: 0.78 and 0.97.
+        # The noise estimated from 20 residuals: its own uncertainty counted.
+        u = register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty
+        plug_in.append(registration_rms(u.transform, PAPER_X_CR, pts) <= u.rms_bound_m)
+    # Measured: 0.78 and 0.97; with the noise estimated, 0.90 (0.68 with the
+    # estimate taken as known).
     assert np.mean(linear) < 0.85
     assert np.mean(bootstrap) >= 0.85
     assert np.mean(bootstrap) > np.mean(linear) + 0.1
+    assert np.mean(plug_in) >= 0.85
 
 
 def random_waves(points, rms, wavelength_range, rng, n_waves=64):

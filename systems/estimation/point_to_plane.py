@@ -80,6 +80,10 @@ RESTART_SHIFT_M = 1.5e-3
 _LIKELY_DELTA_CHI2 = 2 * np.log(1e3)
 # The median absolute deviation of a normal sample is 0.6745 sigma.
 _MAD_TO_SIGMA = 1.4826
+# The MAD's Gaussian efficiency (Rousseeuw and Croux 1993: 37 %): a scale
+# from k residuals varies as a sample standard deviation of 0.37 k would,
+# the degrees of freedom its uncertainty is counted with.
+_MAD_EFFICIENCY = 0.37
 
 
 @dataclass
@@ -675,8 +679,17 @@ def pose_uncertainty(
     total = float(np.sqrt(floor**2 + cad_floor**2 + spread**2))
     # The noise's part at no less than min_sigma_m, the CAD error's as stated.
     inflate = max(limits.min_sigma_m / sigma, 1.0) ** 2 if sigma > 0 else 1.0
+    # With the noise's scale estimated from the residuals, its own
+    # uncertainty widens the bound (a t, not a normal: at 20 touches on a
+    # small patch the normal's 90 % bound covered 0.57 of noise draws).
+    dof = None if noise_m is not None else max(_MAD_EFFICIENCY * (k - J.shape[1]), 1.0)
     bound = rms_quantile(
-        covariance + (inflate - 1.0) * full[:6, :6], P - center, limits.confidence, *minima
+        inflate * full[:6, :6],
+        P - center,
+        limits.confidence,
+        *minima,
+        dof=dof,
+        fixed=cad_covariance if stated else None,
     )
     bootstrap = np.zeros(0)
     if limits.bootstrap_draws:
@@ -689,6 +702,7 @@ def pose_uncertainty(
             max(sigma, limits.min_sigma_m),
             limits.bootstrap_draws,
             limits.bootstrap_seed,
+            dof=dof,
             z=z if with_bias else None,
             beta=beta,
             bias_prior_m=bias_prior_m,
@@ -796,6 +810,7 @@ def bootstrap_rms(
     sigma,
     draws,
     seed,
+    dof=None,
     z=None,
     beta=0.0,
     bias_prior_m=None,
@@ -820,6 +835,9 @@ def bootstrap_rms(
         points: (n, 3) the probed points in R, m.
         sigma: The touches' noise along the normal, m.
         draws, seed: How many draws, and the seed of their generator.
+        dof: The degrees of freedom of ``sigma`` when it was estimated from
+            the residuals: each draw's noise is then sigma sqrt(dof /
+            chi^2(dof)) (``rms_quantile``); None: sigma known.
         z, beta, bias_prior_m: The touch bias term (None: none).
         cad_covariance: (k, k) the stated CAD error's covariance between the
             touches, m^2; None: the model taken as exact.
@@ -833,14 +851,18 @@ def bootstrap_rms(
     on_surface = transform_points(np.linalg.inv(T), Q)
     n_R = np.asarray(normals, dtype=float) @ T[:3, :3]
     offset = np.zeros(k) if z is None else float(beta) * np.asarray(z, dtype=float)
-    covariance, L = None, None
+    covariance, F = None, None
     if cad_covariance is not None:
-        covariance = sigma**2 * np.eye(k) + np.asarray(cad_covariance, dtype=float)
-        L = np.linalg.cholesky(covariance)
+        K = np.asarray(cad_covariance, dtype=float)
+        covariance = sigma**2 * np.eye(k) + K
+        value, vector = np.linalg.eigh(0.5 * (K + K.T))
+        F = vector * np.sqrt(np.clip(value, 0.0, None))  # K = F F^T
     out = np.empty(draws)
     for i in range(draws):
-        e = rng.standard_normal(k)
-        e = sigma * e if L is None else L @ e
+        s = sigma if dof is None else sigma * np.sqrt(dof / rng.chisquare(dof))
+        e = s * rng.standard_normal(k)
+        if F is not None:
+            e = e + F @ rng.standard_normal(k)
         A = on_surface + n_R * (offset + e)[:, None]
         Tb = refine_point_to_plane(
             surface,
@@ -870,7 +892,9 @@ def _rms_displacement(covariance, d):
     return float(np.sqrt(max(np.mean(variance), 0.0)))
 
 
-def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=8000):
+def rms_quantile(
+    covariance, d, q, weights=(1.0,), distances=(0.0,), draws=8000, dof=None, fixed=None
+):
     """The q-quantile of the registration RMS over points d (from the centre), m.
 
     A pose error delta ~ N(0, covariance) moves the points by A_p delta
@@ -880,12 +904,28 @@ def rms_quantile(covariance, d, q, weights=(1.0,), distances=(0.0,), draws=8000)
     seed: the same answer every call), each draw about one of the minima of
     ``_minima`` (the chosen one at distance 0), picked with its weight:
     RMS^2 = d_k^2 + delta^T M delta.
+
+    Args:
+        dof: The degrees of freedom of the noise's scale when it was
+            estimated from the residuals: each draw's ``covariance`` is then
+            scaled by dof / chi^2(dof), the pose error a multivariate t (the
+            predictive distribution of a fit whose noise is estimated, Box
+            and Tiao 1973); None: the scale known.
+        fixed: A (6, 6) covariance added to each draw unscaled (a stated CAD
+            error's part); None: none.
     """
     M = _displacement_metric(d)
-    value, vector = np.linalg.eigh(0.5 * (covariance + covariance.T))
-    L = vector * np.sqrt(np.clip(value, 0.0, None))
     rng = np.random.default_rng(0)
-    delta = rng.standard_normal((draws, 6)) @ L.T
+
+    def factor(C):
+        value, vector = np.linalg.eigh(0.5 * (C + C.T))
+        return vector * np.sqrt(np.clip(value, 0.0, None))
+
+    delta = rng.standard_normal((draws, 6)) @ factor(covariance).T
+    if dof is not None:
+        delta = delta * np.sqrt(dof / rng.chisquare(dof, draws))[:, None]
+    if fixed is not None:
+        delta = delta + rng.standard_normal((draws, 6)) @ factor(fixed).T
     squared = np.einsum("ni,ij,nj->n", delta, M, delta)
     w = np.asarray(weights, dtype=float)
     if len(w) > 1:
