@@ -516,7 +516,9 @@ class TrustLimits:
     # Censi's closed form, which Brossard, Bonnabel and Barrau 2020 found
     # optimistic) misses how far a curved, flat-bottomed valley lets the
     # pose go. On the registration benchmark's session logs (of 90e2f94 and
-    # d7316f3; 7 organs, the paper's noise, exact CAD), registered again,
+    # d7316f3; 7 organs, the paper's noise, exact CAD), registered again at
+    # af020ef (before the t of ``rms_quantile(dof=)``; with it, the table
+    # ``analysis/registration/generalization_seeds0-13.md`` has the rest),
     # the draws' RMS was a median 1.08 times the linearized floor
     # (0.85-1.91) over seeds 0-7 and 1.15 (0.78-1.60) over seeds 8-11,
     # held out; the 90 % bound covered the true error in
