@@ -528,10 +528,6 @@ def main(argv=None):
             f"{seeds.start}-{seeds.stop - 1}), the quasistatic EI sessions' logs of {logs} "
             f"registered again in {time.perf_counter() - t0:.0f} s on {args.workers} workers."
         )
-    if args.floors_from:
-        taken = take_floors(rows, _read_rows(args.floors_from))
-        header += f" The stated-error floors of {taken} runs from {args.floors_from}."
-
     else:
         _write_csv(os.path.join(logs, "sessions.csv"), sessions)
         header = (
@@ -539,6 +535,9 @@ def main(argv=None):
             f"{seeds.stop - 1}), quasistatic EI sessions; {len(tasks)} sessions in "
             f"{time.perf_counter() - t0:.0f} s on {args.workers} workers."
         )
+    if args.floors_from:
+        taken = take_floors(rows, _read_rows(args.floors_from))
+        header += f" The stated-error floors of {taken} runs from {args.floors_from}."
     return _write(args.out, rows, header)
 
 

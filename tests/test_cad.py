@@ -190,3 +190,75 @@ def test_an_earlier_runs_stated_error_floors_fill_only_the_same_runs_without_the
     assert rows[1]["gls_floor_mm"] == 0.9  # its own kept
     assert rows[2]["gls_floor_mm"] is None  # no such earlier run
     assert rows[3]["gls_floor_mm"] is None  # another registration's
+
+
+def _benchmark_row(kind, deviation, floor=None, seed=0):
+    return dict(
+        organ="bean",
+        noise="none",
+        seed=seed,
+        registration=kind,
+        cad_deviation_mm=deviation,
+        rms_mm=0.1,
+        floor_mm=0.1,
+        bound_mm=0.2,
+        trusted=True,
+        gls_floor_mm=floor,
+        gls_noisy_floor_mm=floor,
+    )
+
+
+def _registered_again(task):
+    """The rows a log gives, without registering (module level: the
+    benchmark's workers take it by name)."""
+    return [_benchmark_row("robust", 0.0), _benchmark_row("robust", 0.3, seed=task[2])]
+
+
+def _session(task):
+    return [_benchmark_row("session", 0.0), *_registered_again(task)]
+
+
+def test_a_run_from_logs_keeps_its_sessions_and_says_where_its_floors_came_from(
+    tmp_path, monkeypatch
+):
+    """--from-logs reads the sessions' rows, not rewrites them, and its header
+    says so; --floors-from adds the earlier run's floors, with or without it."""
+    import csv
+
+    import analysis.registration_generalization as gen
+
+    monkeypatch.setattr(gen, "one_session", _session)
+    monkeypatch.setattr(gen, "reregister_log", _registered_again)
+    monkeypatch.setattr(gen, "add_model_floors", lambda rows: rows)
+    logs, earlier = tmp_path / "logs", tmp_path / "earlier.csv"
+    logs.mkdir()
+    sessions = logs / "sessions.csv"
+    gen._write_csv(str(sessions), [_benchmark_row("session", 0.0)])
+    before = sessions.read_text()
+    gen._write_csv(str(earlier), [_benchmark_row("robust", 0.3, floor=0.7)])
+    common = ["--scenarios", "bean", "--noises", "none", "--seeds", "1", "--workers", "1"]
+    for floors in ([], ["--floors-from", str(earlier)]):
+        out = tmp_path / f"out{len(floors)}"
+        gen.main([*common, "--from-logs", str(logs), "--out", str(out), *floors])
+        header = (out / "generalization.md").read_text().splitlines()[0]
+        assert "registered again" in header
+        assert ("stated-error floors of 1 runs" in header) == bool(floors)
+        assert sessions.read_text() == before
+        rows = list(csv.DictReader(open(out / "generalization.csv")))
+        stated = [r for r in rows if r["cad_deviation_mm"] == "0.3"]
+        assert [r["gls_floor_mm"] for r in stated] == (["0.7"] if floors else [""])
+    # Fresh sessions with an earlier run's floors: the sessions' header, and the floors.
+    out = tmp_path / "fresh"
+    gen.main(
+        [
+            *common,
+            "--logs",
+            str(tmp_path / "new"),
+            "--out",
+            str(out),
+            "--floors-from",
+            str(earlier),
+        ]
+    )
+    header = (out / "generalization.md").read_text().splitlines()[0]
+    assert "sessions in" in header and "stated-error floors of 1 runs" in header
