@@ -857,8 +857,7 @@ def bootstrap_rms(
     if cad_covariance is not None:
         K = np.asarray(cad_covariance, dtype=float)
         covariance = sigma**2 * np.eye(k) + K
-        value, vector = np.linalg.eigh(0.5 * (K + K.T))
-        F = vector * np.sqrt(np.clip(value, 0.0, None))  # K = F F^T
+        F = _square_root(K)
     out = np.empty(draws)
     for i in range(draws):
         s = sigma if dof is None else sigma * np.sqrt(dof / rng.chisquare(dof))
@@ -879,6 +878,14 @@ def bootstrap_rms(
         )[0]
         out[i] = registration_rms(Tb, T, points)
     return out
+
+
+def _square_root(C):
+    """F with F F^T = C, for a symmetric positive semi-definite C (its
+    eigenvectors scaled by the roots of its eigenvalues, the negative ones of
+    rounding taken as 0): draws F x of x ~ N(0, I) have covariance C."""
+    value, vector = np.linalg.eigh(0.5 * (C + C.T))
+    return vector * np.sqrt(np.clip(value, 0.0, None))
 
 
 def _rms_displacement(covariance, d):
@@ -918,16 +925,11 @@ def rms_quantile(
     """
     M = _displacement_metric(d)
     rng = np.random.default_rng(0)
-
-    def factor(C):
-        value, vector = np.linalg.eigh(0.5 * (C + C.T))
-        return vector * np.sqrt(np.clip(value, 0.0, None))
-
-    delta = rng.standard_normal((draws, 6)) @ factor(covariance).T
+    delta = rng.standard_normal((draws, 6)) @ _square_root(covariance).T
     if dof is not None:
         delta = delta * np.sqrt(dof / rng.chisquare(dof, draws))[:, None]
     if fixed is not None:
-        delta = delta + rng.standard_normal((draws, 6)) @ factor(fixed).T
+        delta = delta + rng.standard_normal((draws, 6)) @ _square_root(fixed).T
     squared = np.einsum("ni,ij,nj->n", delta, M, delta)
     w = np.asarray(weights, dtype=float)
     if len(w) > 1:
