@@ -307,6 +307,34 @@ def test_a_stated_cad_error_predicts_what_it_costs_the_pose(phantom):
         register(phantom, clean, cad_error=CadError(-1.0))
 
 
+def test_a_precomputed_whitening_registers_as_its_covariance_does(phantom):
+    """The bootstrap forms a stated covariance's whitening once for all its
+    draws: handed in, it gives the generalized fit that the covariance does,
+    and that fit differs from the ordinary one (the whitening is applied)."""
+    from systems.estimation.point_to_plane import _whitening_of
+
+    clean = touches(phantom, PAPER_X_CR, n=40)
+    C = np.array([r.contact_point for r in clean])
+    rng = np.random.default_rng(3)
+    A = (
+        C
+        + np.array([r.normal for r in clean]) * random_waves(C, 0.3e-3, (0.02, 0.04), rng)[:, None]
+    )
+    K = 0.1e-3**2 * np.eye(len(A)) + CadError(0.3e-3, (0.02, 0.04)).covariance(A)
+    start = PAPER_X_CR @ random_pose(np.random.default_rng(4), np.radians(1), 0.5e-3)
+    by_covariance = refine_point_to_plane(phantom, A, start, robust=False, covariance=K)
+    by_whitening = refine_point_to_plane(
+        phantom, A, start, robust=False, whitening=_whitening_of(K)
+    )
+    ordinary = refine_point_to_plane(phantom, A, start, robust=False)
+    np.testing.assert_allclose(by_whitening[0], by_covariance[0], atol=1e-12)
+    assert by_whitening[2] == by_covariance[2]
+    # Measured: 0.21 mm between the generalized and the ordinary fit.
+    assert registration_rms(ordinary[0], by_covariance[0], C) > 0.05e-3
+    with pytest.raises(ValueError, match="robust=False"):
+        refine_point_to_plane(phantom, A, start, whitening=_whitening_of(K))
+
+
 def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
     rng = np.random.default_rng(3)
     records = [

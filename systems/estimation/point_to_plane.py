@@ -853,10 +853,10 @@ def bootstrap_rms(
     on_surface = transform_points(np.linalg.inv(T), Q)
     n_R = np.asarray(normals, dtype=float) @ T[:3, :3]
     offset = np.zeros(k) if z is None else float(beta) * np.asarray(z, dtype=float)
-    covariance, F = None, None
+    whitening, F = None, None
     if cad_covariance is not None:
         K = np.asarray(cad_covariance, dtype=float)
-        covariance = sigma**2 * np.eye(k) + K
+        whitening = _whitening_of(sigma**2 * np.eye(k) + K)
         F = _square_root(K)
     out = np.empty(draws)
     for i in range(draws):
@@ -874,7 +874,7 @@ def bootstrap_rms(
             z=z,
             beta=beta,
             bias_prior_m=bias_prior_m if z is not None else None,
-            covariance=covariance,
+            whitening=whitening,
         )[0]
         out[i] = registration_rms(Tb, T, points)
     return out
@@ -1112,6 +1112,7 @@ def refine_point_to_plane(
     beta=0.0,
     bias_prior_m=None,
     covariance=None,
+    whitening=None,
 ):
     """Levenberg-Marquardt on the point-to-plane residuals of touches A (R) from X_CR = T.
 
@@ -1140,6 +1141,9 @@ def refine_point_to_plane(
             squares then moves the pose with the error's smooth part, and
             the generalized one, the best linear unbiased estimator, by
             less. None: ordinary (or robust) least squares.
+        whitening: (k, k) ``covariance``'s whitening L^-1 (``_whitening_of``),
+            in its place, when the caller has it already: a bootstrap
+            registers many sets of touches under one covariance.
 
     Returns:
         (T, residuals (k,) less the bias, iterations, converged, beta).
@@ -1151,13 +1155,10 @@ def refine_point_to_plane(
     z = np.zeros(len(A)) if z is None else np.asarray(z, dtype=float)
     c = _CAUCHY_K
     L = None
-    if covariance is not None:
+    if covariance is not None or whitening is not None:
         if robust:
             raise ValueError("generalized least squares (covariance) is for robust=False")
-        L = np.linalg.cholesky(np.asarray(covariance, dtype=float))
-        # The whitening L^-1 once, a product each step (a triangular solve
-        # a step took most of a bootstrap's time).
-        L = solve_triangular(L, np.eye(len(L)), lower=True)
+        L = whitening if whitening is not None else _whitening_of(covariance)
         # Whitened residuals have unit variance: the prior's scale is 1.
         scale = 1.0
 
@@ -1225,6 +1226,14 @@ def refine_point_to_plane(
             current = cost(e, beta, s)
     r = point_to_plane_residuals(surface, A, T)[2] - beta * z
     return T, r, iterations, converged, beta
+
+
+def _whitening_of(covariance):
+    """L^-1 for the Cholesky factor L of ``covariance``: L^-1 e has unit
+    covariance. Formed once, it is a product at each step of a refinement (a
+    triangular solve a step took most of a bootstrap's time)."""
+    L = np.linalg.cholesky(np.asarray(covariance, dtype=float))
+    return solve_triangular(L, np.eye(len(L)), lower=True)
 
 
 def bias_regressor_used(
