@@ -262,3 +262,55 @@ def test_a_run_from_logs_keeps_its_sessions_and_says_where_its_floors_came_from(
     )
     header = (out / "generalization.md").read_text().splitlines()[0]
     assert "sessions in" in header and "stated-error floors of 1 runs" in header
+
+
+def test_the_coverage_table_counts_the_runs_within_their_bounds():
+    """``analysis.registration_coverage``: each row's true RMS against its
+    linearized and its reported bound, the trusted runs above the limit."""
+    from analysis.registration_coverage import summarize
+
+    def row(rms, linear, bound, trusted, noise="stated"):
+        return {
+            "organ": "bean",
+            "noise_mm": 0.1,
+            "condition": "full ROI",
+            "touches": 20,
+            "noise": noise,
+            "rms_mm": rms,
+            "floor_mm": 0.5,
+            "linear_bound_mm": linear,
+            "bound_mm": bound,
+            "trusted": trusted,
+        }
+
+    rows = [
+        row(0.4, 0.5, 0.6, True),
+        row(0.7, 0.5, 0.8, True),
+        row(1.2, 0.9, 1.1, True),
+        row(2.0, 1.5, 2.5, False),
+        {**row(0, 0, 0, False), "rms_mm": None, "error": "too few probes"},
+        row(0.3, 0.2, 0.4, True, noise="estimated"),
+    ]
+    lines = summarize(rows, 1.0).splitlines()
+    assert len(lines) == 4  # a header, its rule, one line per noise statement
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    # runs 5 (one failed); median RMS 0.95; within the linearized bound 1 of
+    # 4, within the reported 3 of 4; trusted 3 of 4, one of them above 1 mm.
+    assert cells[4:] == ["5", "0.95", "1.90", "0.25", "0.75", "3/4", "1", "1"]
+    assert lines[3].split("|")[4].strip() == "estimated"
+
+
+def test_a_coverage_draw_registers_a_drawn_pose_with_and_without_the_noise_stated():
+    """One draw of the coverage study: 20 touches on the central half of the
+    nearly flat ellipsoid's ROI (an 18 mm patch of 60 and 90 mm radii) fix
+    its in-plane pose so poorly that the flag vouches for neither fit
+    (measured: floors 7.6 mm, error 2.4 mm)."""
+    from analysis.registration_coverage import CONDITIONS, one_draw
+
+    stated, estimated = one_draw(("ellipsoid_r60", 100, CONDITIONS[2], 0.1e-3))
+    assert (stated["noise"], estimated["noise"]) == ("stated", "estimated")
+    for r in (stated, estimated):
+        assert r["touches"] == 20 and 15 <= r["usable"] <= 20
+        assert 0 < r["linear_bound_mm"] <= r["bound_mm"]
+        assert 0 < r["rms_mm"] < r["bound_mm"]
+        assert r["floor_mm"] > 1.0 and not r["trusted"]
