@@ -5,7 +5,7 @@ the larger of the linearized covariance's 90 % quantile and the parametric
 bootstrap's). Its parts were built and checked on the phantom
 (``tests/test_point_to_plane.py``: 20 touches of a 16 mm patch). Here the
 same check runs on every organ of ``analysis/scenarios/generalization.yaml``,
-each with its true pose drawn per seed, at few and at many touches:
+each with its true pose drawn per seed, at few touches:
 
 - touches by the local-deformation probe model (``simulate_probes``, no
   Drake: exact contact points on the organ at the drawn pose), the paper's
@@ -36,8 +36,10 @@ import numpy as np
 
 from analysis.registration_generalization import SCENARIOS_FILE, _drawn
 
-# (label, the ROI's side as a share of the scenario's, touches in all).
-CONDITIONS = (("full ROI", 1.0, 60), ("full ROI", 1.0, 20), ("central half", 0.5, 20))
+# (label, the ROI's side as a share of the scenario's, touches in all): few
+# touches, where a bound's approximations are most strained (the benchmark's
+# 119-probe sessions show the many-touch case).
+CONDITIONS = (("full ROI", 1.0, 20), ("central half", 0.5, 20))
 # White noise along each normal, m: the paper's position noise, and a third of it
 # (where a pose at 20 touches is close enough to be trusted).
 NOISES_M = (0.1e-3, 0.3e-3)
@@ -112,12 +114,15 @@ def one_draw(task):
 
 
 def summarize(rows, limit_mm):
-    """The table: one line per organ, condition and noise statement."""
-    keys = list(
-        dict.fromkeys(
-            (r["organ"], r["noise_mm"], r["condition"], r["touches"], r["noise"]) for r in rows
-        )
-    )
+    """The table: one line per organ, condition and noise statement, then one
+    per condition and statement over all the organs."""
+
+    def key_of(r):
+        return (r["organ"], r["noise_mm"], r["condition"], r["touches"], r["noise"])
+
+    if len({r["organ"] for r in rows}) > 1:
+        rows = rows + [{**r, "organ": "all organs"} for r in rows]
+    keys = list(dict.fromkeys(key_of(r) for r in rows))
     lines = [
         "| organ | noise (mm) | touches | noise | runs | median RMS (mm) | median RMS/floor "
         "| within the linearized 90 % bound | within the reported 90 % bound | trusted "
@@ -125,11 +130,7 @@ def summarize(rows, limit_mm):
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in keys:
-        rs = [
-            r
-            for r in rows
-            if (r["organ"], r["noise_mm"], r["condition"], r["touches"], r["noise"]) == key
-        ]
+        rs = [r for r in rows if key_of(r) == key]
         ok = [r for r in rs if r.get("rms_mm") is not None]
         if not ok:
             lines.append(

@@ -293,6 +293,11 @@ def test_the_coverage_table_counts_the_runs_within_their_bounds():
     ]
     lines = summarize(rows, 1.0).splitlines()
     assert len(lines) == 4  # a header, its rule, one line per noise statement
+    # With a second organ, the lines over all organs follow.
+    other = [{**r, "organ": "ellipsoid_r15"} for r in rows]
+    pooled = summarize(rows + other, 1.0).splitlines()
+    assert len(pooled) == 8 and pooled[6].startswith("| all organs |")
+    assert pooled[6].split("|")[5].strip() == "10"
     cells = [c.strip() for c in lines[2].split("|")[1:-1]]
     # runs 5 (one failed); median RMS 0.95; within the linearized bound 1 of
     # 4, within the reported 3 of 4; trusted 3 of 4, one of them above 1 mm.
@@ -307,7 +312,7 @@ def test_a_coverage_draw_registers_a_drawn_pose_with_and_without_the_noise_state
     (measured: floors 7.6 mm, error 2.4 mm)."""
     from analysis.registration_coverage import CONDITIONS, one_draw
 
-    stated, estimated = one_draw(("ellipsoid_r60", 100, CONDITIONS[2], 0.1e-3))
+    stated, estimated = one_draw(("ellipsoid_r60", 100, CONDITIONS[1], 0.1e-3))
     assert (stated["noise"], estimated["noise"]) == ("stated", "estimated")
     for r in (stated, estimated):
         assert r["touches"] == 20 and 15 <= r["usable"] <= 20
