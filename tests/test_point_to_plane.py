@@ -211,14 +211,56 @@ def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):
     assert np.isnan(plain.bootstrap_rms_m) and plain.rms_bound_m == plain.linear_rms_bound_m
     # A limit between the linearized bound and the draws' quantile: the
     # bootstrap's reason says so.
-    # (Here, 30 touches at 0.3 mm, the quantile is 0.88 mm, the linearized
-    # bound 0.81 mm.)
+    # (Here, 30 touches at 0.3 mm, the draws' bound is 1.11 mm, the
+    # linearized bound 0.81 mm.)
     assert one.rms_bound_m > 1.05 * one.linear_rms_bound_m
     between = 0.5 * (one.linear_rms_bound_m + one.rms_bound_m)
     flagged = register(phantom, records, limits=TrustLimits(max_rms_m=between)).uncertainty
     assert not flagged.trusted
     (reason,) = flagged.reasons
     assert "registrations of touches drawn at the solution" in reason
+
+
+def test_the_bootstraps_bound_covers_a_new_draw_as_often_as_it_claims():
+    """The ceil(q (B + 1))-th of B draws lies above a new draw with chance
+    ceil(q (B + 1)) / (B + 1): 30/33 at q = 0.9, B = 32. The interpolated
+    sample quantile, 28.9/33, is short of the 0.9 it claims."""
+    from systems.estimation.point_to_plane import bootstrap_quantile
+
+    rng = np.random.default_rng(0)
+    draws = rng.standard_normal((4000, 33))
+    bound = np.array([bootstrap_quantile(d[:32], 0.9) for d in draws])
+    interpolated = np.quantile(draws[:, :32], 0.9, axis=1)
+    assert np.mean(draws[:, 32] <= bound) == pytest.approx(30 / 33, abs=0.015)
+    assert np.mean(draws[:, 32] <= interpolated) == pytest.approx(28.9 / 33, abs=0.015)
+    # Too few draws for the level: the largest.
+    assert bootstrap_quantile([3.0, 1.0, 2.0], 0.9) == 3.0
+    with pytest.raises(ValueError, match="at least one draw"):
+        bootstrap_quantile([], 0.9)
+
+
+def test_the_bootstrap_draws_its_touches_from_the_model_not_from_the_data(phantom, monkeypatch):
+    """A parametric bootstrap draws from the fitted model: the touches' closest
+    points on the CAD surface, moved by the fitted bias and fresh noise. Handed
+    the touches themselves, each draw had carried the data's own residuals
+    (and the fitted bias twice) beside its noise."""
+    import systems.estimation.point_to_plane as p2p
+
+    seen = {}
+    real = p2p.bootstrap_rms
+
+    def spy(surface, Q, normals, T, *args, **kwargs):
+        seen["Q"] = np.array(Q)
+        return real(surface, Q, normals, T, *args, **kwargs)
+
+    monkeypatch.setattr(p2p, "bootstrap_rms", spy)
+    records = touches(phantom, PAPER_X_CR, n=30, seed=2, noise=0.3e-3)
+    result = register(phantom, records, limits=TrustLimits(bootstrap_draws=4))
+    A = np.array([s.contact_point for s in result.sets])
+    off_data = np.abs(p2p.point_to_plane_residuals(phantom, A, result.transform)[2])
+    off_drawn = np.abs(phantom.closest(seen["Q"])[2])
+    assert np.median(off_data) > 0.05e-3  # the data: 0.3 mm of noise
+    assert np.max(off_drawn) < 1e-9
 
 
 def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_misses(phantom):
@@ -243,8 +285,10 @@ def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_mis
         # The noise estimated from 20 residuals: its own uncertainty counted.
         u = register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty
         plug_in.append(registration_rms(u.transform, PAPER_X_CR, pts) <= u.rms_bound_m)
-    # Measured: 0.78 and 0.97; with the noise estimated, 0.90 (0.68 with the
-    # estimate taken as known).
+    # Measured: 0.78 and 0.93; with the noise estimated, 0.88 (0.68 with the
+    # estimate taken as known). The draws centred on the data, not on the
+    # model, had covered 0.97 and 0.90: their noise came on top of the
+    # data's.
     assert np.mean(linear) < 0.85
     assert np.mean(bootstrap) >= 0.85
     assert np.mean(bootstrap) > np.mean(linear) + 0.1

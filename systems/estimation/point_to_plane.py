@@ -512,10 +512,14 @@ class TrustLimits:
     # touch bias and by noise of the residuals' scale (at least min_sigma_m,
     # and with a stated CAD error's covariance), each registered again from
     # the solution; the bound is the larger of the linearized one and the
-    # draws' RMS quantile at ``confidence``. The linearized covariance (as
+    # draws' bound at ``confidence`` (``bootstrap_quantile``). The linearized covariance (as
     # Censi's closed form, which Brossard, Bonnabel and Barrau 2020 found
     # optimistic) misses how far a curved, flat-bottomed valley lets the
-    # pose go. On the registration benchmark's session logs (of 90e2f94 and
+    # pose go. (The figures below were measured with the draws centred on
+    # the data, their noise on top of the data's own, and their interpolated
+    # quantile; both were mended after a571f5c, and on the small
+    # patch of tests/test_point_to_plane.py the bound's coverage went from
+    # 0.97 to 0.93.) On the registration benchmark's session logs (of 90e2f94 and
     # d7316f3; 7 organs, the paper's noise, exact CAD), registered again at
     # af020ef (before the t of ``rms_quantile(dof=)``; with it, the table
     # ``analysis/registration/generalization_seeds0-13.md`` has the rest),
@@ -695,9 +699,13 @@ def pose_uncertainty(
     )
     bootstrap = np.zeros(0)
     if limits.bootstrap_draws:
+        # The draws start from the model, not from the data: the touches'
+        # closest points on the CAD surface (the posed touches Q themselves,
+        # taken before, put each draw's noise on top of the data's own and
+        # the fitted bias on top of the bias already in them).
         bootstrap = bootstrap_rms(
             surface,
-            Q,
+            surface.closest(Q)[0],
             n,
             T,
             P_R,
@@ -711,7 +719,7 @@ def pose_uncertainty(
             cad_covariance=K if stated else None,
         )
     bootstrap_bound = (
-        float(np.quantile(bootstrap, limits.confidence)) if len(bootstrap) else float("nan")
+        bootstrap_quantile(bootstrap, limits.confidence) if len(bootstrap) else float("nan")
     )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -878,6 +886,18 @@ def bootstrap_rms(
         )[0]
         out[i] = registration_rms(Tb, T, points)
     return out
+
+
+def bootstrap_quantile(draws, q):
+    """The q bound of B bootstrap draws: their ceil(q (B + 1))-th smallest
+    (at most the largest). The draws cut the line into B + 1 parts of equal
+    chance, so this order statistic lies above a new error with probability
+    at least q (Davison and Hinkley 1997, sec. 5.2); the interpolated sample
+    quantile covers less (about 0.88 at q = 0.9 and B = 32)."""
+    x = np.sort(np.asarray(draws, dtype=float).reshape(-1))
+    if x.size == 0:
+        raise ValueError("bootstrap_quantile needs at least one draw")
+    return float(x[min(int(np.ceil(q * (x.size + 1))), x.size) - 1])
 
 
 def _square_root(C):
