@@ -839,8 +839,10 @@ def bootstrap_rms(
 
     Args:
         Q, normals: (k, 3) the touches' closest points on the CAD surface
-            and its outward normals there, in C (``point_to_plane_residuals``
-            at T).
+            and its outward normals there, in C (``SurfaceModel.closest`` of
+            the touches posed by T; not the posed touches themselves, which
+            ``point_to_plane_residuals`` returns: draws about them carry the
+            data's residuals).
         T: 4x4 X_CR at the solution.
         points: (n, 3) the probed points in R, m.
         sigma: The touches' noise along the normal, m.
