@@ -395,6 +395,34 @@ def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
     assert any("disagree" in r for r in u.reasons)
 
 
+def test_a_pose_short_of_its_touches_least_squares_minimum_says_so():
+    """The paper's CMU (point to point on closest points) can stop where the
+    point-to-plane cost of its own touches still falls: on a small ellipsoid
+    top at a drawn pose (seed 1) it stopped 1.43 mm from that minimum, which
+    lies at the true pose. Its bound adds the offset and the flag names it;
+    the robust method's answer is such a minimum (offset about 0). A CMU
+    answer in another minimum (seed 0: 1.69 mm off, 0.08 mm from the
+    minimum it stopped by) is beyond this check."""
+    from models.organs import ellipsoid_top
+
+    surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
+    X = random_pose(np.random.default_rng(1), np.radians(9), 6e-3)
+    targets = paper_targets(roi_over_apex(X, 0.01), 60, 1)
+    records = [r for r in simulate_probes(surface, X, targets, 500.0) if r.status == "ok"]
+    pts = points(records)
+    cmu = register(surface, records, method="cmu")
+    robust = register(surface, records)
+    error = registration_rms(cmu.transform, X, pts)
+    u = cmu.uncertainty
+    assert error > 1e-3
+    assert u.offset_from_minimum_m == pytest.approx(error, rel=0.05)
+    assert u.rms_bound_m >= error and not u.trusted
+    assert any("least-squares minimum of its own touches" in r for r in u.reasons)
+    assert u.summary()["offset_from_minimum_mm"] == pytest.approx(u.offset_from_minimum_m * 1e3)
+    assert robust.uncertainty.offset_from_minimum_m < 1e-6
+    assert registration_rms(robust.transform, X, pts) < 1e-5
+
+
 def test_the_papers_cmu_stays_available_and_reports_its_uncertainty(phantom):
     records = touches(phantom, PAPER_X_CR, n=30)
     result = register(phantom, records, method="cmu", initial_guesses=[np.eye(4)])

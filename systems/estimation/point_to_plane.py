@@ -378,10 +378,16 @@ class PoseUncertainty:
             not the mean, with its limit: an RMS is a sum of a few squared
             pose errors, so a mean of 0.6 mm still leaves one run in four
             or five above 1 mm. With ``TrustLimits.bootstrap_draws``, the
-            larger of that and the parametric bootstrap's quantile.
-        linear_rms_bound_m: The linearized bound alone, m.
+            larger of that and the parametric bootstrap's quantile. Both
+            are about the least-squares minimum of the touches and add
+            ``offset_from_minimum_m``.
+        linear_rms_bound_m: The linearized bound alone (with the offset), m.
         bootstrap_rms_m: The bootstrap's RMS registration error
             (``bootstrap_rms``), m; NaN without it.
+        offset_from_minimum_m: The RMS over the probed points between the
+            pose and the least-squares minimum its touches reach from it
+            (about 0 for the robust method; the paper's CMU stops short of
+            it), m.
         confidence: The probability ``rms_bound_m`` is stated at.
         transform: The X_CR it describes: the chosen minimum, or with
             ``mean`` the minima's posterior mean (``minima_mean``); the
@@ -408,6 +414,7 @@ class PoseUncertainty:
     rms_bound_m: float = float("nan")
     linear_rms_bound_m: float = float("nan")
     bootstrap_rms_m: float = float("nan")
+    offset_from_minimum_m: float = 0.0
     confidence: float = float("nan")
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
@@ -447,6 +454,7 @@ class PoseUncertainty:
             "rms_bound_mm": self.rms_bound_m * 1e3,
             "linear_rms_bound_mm": self.linear_rms_bound_m * 1e3,
             "bootstrap_rms_mm": self.bootstrap_rms_m * 1e3,
+            "offset_from_minimum_mm": self.offset_from_minimum_m * 1e3,
             "rms_bound_confidence": self.confidence,
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
@@ -721,8 +729,35 @@ def pose_uncertainty(
     bootstrap_bound = (
         bootstrap_quantile(bootstrap, limits.confidence) if len(bootstrap) else float("nan")
     )
+    # How far T is from the least-squares minimum of its own touches (the
+    # polish the bootstrap's draws get, from T): nothing for the robust
+    # method, whose answer is such a minimum (or the minima's mean, whose
+    # spread is counted above); the paper's CMU, point to point on closest
+    # points less its deformation offsets, stops elsewhere. The bounds above
+    # are about that minimum; T's error is within their sum with the offset
+    # (the triangle inequality). Drawn about the data instead of the model,
+    # the bootstrap had measured this offset by the way (before 37897b2).
+    T_min = refine_point_to_plane(
+        surface,
+        A,
+        T,
+        scale=sigma,
+        robust=False,
+        z=z if with_bias else None,
+        beta=beta,
+        bias_prior_m=bias_prior_m if with_bias else None,
+        covariance=C if stated else None,
+    )[0]
+    offset = registration_rms(T_min, T, P_R)
+    bound = bound + offset
+    bootstrap_bound = bootstrap_bound + offset
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
+    if offset > limits.max_rms_m:
+        reasons.append(
+            f"the pose is {offset * 1e3:.2f} mm (RMS over the probed points) from the "
+            "least-squares minimum of its own touches: the method stopped short of it"
+        )
     if stated:
         # The model's error was stated: smooth residuals are expected; are
         # they as small as stated?
@@ -800,6 +835,7 @@ def pose_uncertainty(
         ambiguity_rms_m=spread,
         rms_bound_m=max(bound, bootstrap_bound) if len(bootstrap) else bound,
         linear_rms_bound_m=bound,
+        offset_from_minimum_m=offset,
         bootstrap_rms_m=(
             float(np.sqrt(np.mean(bootstrap**2))) if len(bootstrap) else float("nan")
         ),
