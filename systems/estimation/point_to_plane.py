@@ -523,23 +523,18 @@ class TrustLimits:
     # draws' bound at ``confidence`` (``bootstrap_quantile``). The linearized covariance (as
     # Censi's closed form, which Brossard, Bonnabel and Barrau 2020 found
     # optimistic) misses how far a curved, flat-bottomed valley lets the
-    # pose go. (The figures below were measured with the draws centred on
-    # the data, their noise on top of the data's own, and their interpolated
-    # quantile; both were mended after a571f5c, and on the small
-    # patch of tests/test_point_to_plane.py the bound's coverage went from
-    # 0.97 to 0.93.) On the registration benchmark's session logs (of 90e2f94 and
-    # d7316f3; 7 organs, the paper's noise, exact CAD), registered again at
-    # af020ef (before the t of ``rms_quantile(dof=)``; with it, the table
-    # ``analysis/registration/generalization_seeds0-13.md`` has the rest),
-    # the draws' RMS was a median 1.08 times the linearized floor
-    # (0.85-1.91) over seeds 0-7 and 1.15 (0.78-1.60) over seeds 8-11,
-    # held out; the 90 % bound covered the true error in
-    # 0.84 of the runs of seeds 0-7 (linearized: 0.77) and all 28 of seeds
-    # 8-11 (0.89). It flags 8 of those 84 runs more, at 0.40-1.03 mm. What
-    # it cannot see is an error the model lacks: of the 4 runs the
-    # linearized bound vouched for above 1 mm it caught one (shared liver,
-    # seed 7, 1.03 mm); the shared liver's seeds 0 and 3 (1.76 and 1.48 mm:
-    # its tumour's touch bias against the linear model) draw 0.91 and 0.79.
+    # pose go. On the registration benchmark
+    # (``analysis/registration/generalization_seeds0-16.md``, at 1b72558: 7
+    # organs, the session logs of seeds 0-16 registered again), with the
+    # paper's noise and the exact CAD model the reported bound covered the
+    # true error in 106 of 119 runs and the flag vouched for 3 above 1 mm
+    # (the shared liver: its tumour's touch bias against the linear model,
+    # which no draw from the model sees); with the CAD error stated, 372 of
+    # 476 and 2. Drawn about the data instead (before 37897b2), each draw
+    # had carried the data's own residuals and the fitted bias twice: wider
+    # bounds by accident, and on the small patch of
+    # tests/test_point_to_plane.py a coverage of 0.97 where the model's
+    # draws give 0.93.
     # 0: the linearized bound alone (a session's running registrations, one
     # a probe).
     bootstrap_draws: int = 32
