@@ -520,10 +520,10 @@ class TrustLimits:
     # touch bias and by noise of the residuals' scale (at least min_sigma_m,
     # and with a stated CAD error's covariance), each registered again from
     # the solution; the bound is the larger of the linearized one and the
-    # draws' bound at ``confidence`` (``bootstrap_quantile``). The linearized covariance (as
-    # Censi's closed form, which Brossard, Bonnabel and Barrau 2020 found
-    # optimistic) misses how far a curved, flat-bottomed valley lets the
-    # pose go. On the registration benchmark
+    # draws' bound at ``confidence`` (``bootstrap_quantile``). The
+    # linearized covariance (as Censi's closed form, which Brossard,
+    # Bonnabel and Barrau 2020 found optimistic) misses how far a curved,
+    # flat-bottomed valley lets the pose go. On the registration benchmark
     # (``analysis/registration/generalization_seeds0-16.md``, at 1b72558: 7
     # organs, the session logs of seeds 0-16 registered again), with the
     # paper's noise and the exact CAD model the reported bound covered the
@@ -656,7 +656,6 @@ def pose_uncertainty(
         covariance = covariance + cad_covariance
     weights, kept = [1.0], [(np.asarray(T, dtype=float), float(beta))]
     if solutions:
-        bias = z if with_bias else None
         weights, kept = _minima(
             surface,
             A,
@@ -664,7 +663,7 @@ def pose_uncertainty(
             solutions[0],
             P_R,
             sigma,
-            bias,
+            z,
             bias_prior_m,
             np.hypot(floor, cad_floor),
             covariance=C if stated else None,
@@ -716,7 +715,7 @@ def pose_uncertainty(
             limits.bootstrap_draws,
             limits.bootstrap_seed,
             dof=dof,
-            z=z if with_bias else None,
+            z=z,
             beta=beta,
             bias_prior_m=bias_prior_m,
             cad_covariance=K if stated else None,
@@ -738,9 +737,9 @@ def pose_uncertainty(
         T,
         scale=sigma,
         robust=False,
-        z=z if with_bias else None,
+        z=z,
         beta=beta,
-        bias_prior_m=bias_prior_m if with_bias else None,
+        bias_prior_m=bias_prior_m,
         covariance=C if stated else None,
     )[0]
     offset = registration_rms(T_min, T, P_R)
