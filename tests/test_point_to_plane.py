@@ -400,9 +400,7 @@ def test_a_pose_short_of_its_touches_least_squares_minimum_says_so():
     point-to-plane cost of its own touches still falls: on a small ellipsoid
     top at a drawn pose (seed 1) it stopped 1.43 mm from that minimum, which
     lies at the true pose. Its bound adds the offset and the flag names it;
-    the robust method's answer is such a minimum (offset about 0). A CMU
-    answer in another minimum (seed 0: 1.69 mm off, 0.08 mm from the
-    minimum it stopped by) is beyond this check."""
+    the robust method's answer is such a minimum (offset about 0)."""
     from models.organs import ellipsoid_top
 
     surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
@@ -421,6 +419,48 @@ def test_a_pose_short_of_its_touches_least_squares_minimum_says_so():
     assert u.summary()["offset_from_minimum_mm"] == pytest.approx(u.offset_from_minimum_m * 1e3)
     assert robust.uncertainty.offset_from_minimum_m < 1e-6
     assert registration_rms(robust.transform, X, pts) < 1e-5
+
+
+def test_a_cmu_answer_in_another_minimum_than_the_best_fitting_one_is_not_vouched_for():
+    """On the same ellipsoid at seed 0 the CMU stops 1.7 mm off but only about
+    0.1 mm from the least-squares minimum it stopped by, so the offset alone
+    cannot tell. The touches' other minima (``least_squares_minima``) hold
+    the true pose, which fits them far better: weighed by their fit, the
+    spread measured from the CMU's pose is its error, and the flag is down."""
+    from models.organs import ellipsoid_top
+
+    surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
+    X = random_pose(np.random.default_rng(0), np.radians(9), 6e-3)
+    targets = paper_targets(roi_over_apex(X, 0.01), 60, 1)
+    records = [r for r in simulate_probes(surface, X, targets, 500.0) if r.status == "ok"]
+    pts = points(records)
+    cmu = register(surface, records, method="cmu")
+    error = registration_rms(cmu.transform, X, pts)
+    u = cmu.uncertainty
+    assert error > 1.5e-3
+    assert u.offset_from_minimum_m < 0.2 * error
+    assert u.ambiguity_rms_m == pytest.approx(error, rel=0.15)
+    assert u.linear_rms_bound_m > 0.9 * error and not u.trusted
+    assert any("other minima" in r for r in u.reasons)
+    # A single seed (the loop's tracked pose) does not search for minima.
+    tracked = register(surface, records, method="cmu", initial_guesses=[cmu.transform])
+    assert tracked.uncertainty.ambiguity_rms_m == 0.0
+
+
+def test_least_squares_minima_start_from_the_pose_and_come_best_fitting_first(phantom):
+    """Noise-free touches at the paper's pose: refined from a pose up to 1 mm
+    and 2 degrees off, every minimum found is the true pose or fits worse, and the
+    first one is the true pose."""
+    from systems.estimation.point_to_plane import least_squares_minima, point_to_plane_residuals
+
+    records = touches(phantom, PAPER_X_CR, n=40)
+    A = np.array([r.contact_point for r in records])
+    T = PAPER_X_CR @ random_pose(np.random.default_rng(3), np.radians(2.0), 1e-3)
+    minima = least_squares_minima(phantom, A, T, [np.eye(4)])
+    sse = [float(np.sum(point_to_plane_residuals(phantom, A, K)[2] ** 2)) for K, _ in minima]
+    assert sse == sorted(sse)
+    assert all(b == 0.0 for _, b in minima)
+    assert registration_rms(minima[0][0], PAPER_X_CR, points(records)) < 1e-5
 
 
 def test_the_papers_cmu_stays_available_and_reports_its_uncertainty(phantom):

@@ -606,8 +606,9 @@ def pose_uncertainty(
             with K its covariance between the touches (the sandwich form of
             a fit whose errors correlate); None: the model taken as exact.
         solutions: The multi-start's minima [(T, beta)], the chosen one
-            first (``register_touches``), for ``_minima``; None: not
-            counted.
+            (or the best-fitting one, ``least_squares_minima``) first
+            (``register_touches``), for ``_minima``; each one's distance is
+            taken from T, so T need not be one of them; None: not counted.
         mean: Report the minima's posterior mean (``minima_mean``) in
             place of the chosen minimum T: ``PoseUncertainty.transform``,
             the spread of the other minima and the residual taken about
@@ -743,7 +744,12 @@ def pose_uncertainty(
         covariance=C if stated else None,
     )[0]
     offset = registration_rms(T_min, T, P_R)
-    bound = bound + offset
+    # With the minima counted from T (the paper's CMU, ``register``), T's
+    # own minimum is among them and its distance is in the spread already.
+    counted = solutions is not None and min(
+        registration_rms(T_min, K, P_R) for K, _ in kept
+    ) < max(np.hypot(floor, cad_floor), 1e-6)
+    bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -1286,6 +1292,43 @@ def _whitening_of(covariance):
     triangular solve a step took most of a bootstrap's time)."""
     L = np.linalg.cholesky(np.asarray(covariance, dtype=float))
     return solve_triangular(L, np.eye(len(L)), lower=True)
+
+
+def least_squares_minima(surface, A, T, seeds, max_iterations=100):
+    """The point-to-plane least-squares minima of touches A about a pose T
+    that is not one: [(T_k, 0.0)], the best-fitting first.
+
+    The paper's CMU (``registration.cmu_register``) answers with a pose of
+    its own cost, which can sit in another minimum of the touches' than the
+    one that fits them best: on a 15 mm curvature radius at a drawn pose,
+    noise-free, 1.73 mm off and 0.11 mm from the minimum it stopped by, the
+    true pose fitting the same touches exactly. Refined from T, from the
+    restarts' pattern about it (``RESTART_ANGLE_DEG``, ``RESTART_SHIFT_M``,
+    the robust multi-start's basin hopping) and from the CMU's own seeds,
+    these minima are what ``pose_uncertainty`` weighs (``_minima``) and
+    measures T against.
+
+    Args:
+        A: (k, 3) the touches, R, m.
+        T: 4x4 X_CR, the pose reported.
+        seeds: The multi-start's seeds (4x4 each).
+
+    Returns:
+        The minima, ordered by their sum of squared residuals (no touch bias).
+    """
+    from systems.estimation.registration import default_initial_guesses
+
+    A = np.asarray(A, dtype=float)
+    T = np.asarray(T, dtype=float)
+    local = default_initial_guesses(T, A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M)
+    found = []
+    for T0 in [*local, *seeds]:
+        T_k, r = refine_point_to_plane(
+            surface, A, np.asarray(T0, dtype=float), max_iterations=max_iterations, robust=False
+        )[:2]
+        found.append((float(r @ r), T_k))
+    found.sort(key=lambda item: item[0])
+    return [(T_k, 0.0) for _, T_k in found]
 
 
 def bias_regressor_used(

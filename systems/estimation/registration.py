@@ -644,8 +644,22 @@ def register(
         )
         touches = np.array([s.contact_point for s in result.sets])
         points = np.vstack([s.points for s in result.sets])
+        seeds = _seeds(initial_guesses, initial_guess, points)
+        # A multi-start's answer is weighed against the touches' other
+        # least-squares minima (the robust method's are its own); a single
+        # seed, the tracked pose between full registrations, is not.
+        solutions = None
+        if len(seeds) > 1 and len(touches) >= 6:
+            solutions = p2p.least_squares_minima(surface, touches, result.transform, seeds)
         result.uncertainty = p2p.pose_uncertainty(
-            surface, touches, result.transform, points, noise_m, limits, cad_error=cad_error
+            surface,
+            touches,
+            result.transform,
+            points,
+            noise_m,
+            limits,
+            cad_error=cad_error,
+            solutions=solutions,
         )
         return result
     _check_records(records)
