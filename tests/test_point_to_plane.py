@@ -395,18 +395,25 @@ def test_the_flag_says_why_a_pose_cannot_be_vouched_for(phantom):
     assert any("disagree" in r for r in u.reasons)
 
 
+def _small_ellipsoid_session(seed):
+    """60 noise-free probes over the apex of a 15/25 mm ellipsoid top at a
+    pose drawn by ``seed`` (up to 9 degrees, 6 mm): (surface, X_CR, records)."""
+    from models.organs import ellipsoid_top
+
+    surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
+    X = random_pose(np.random.default_rng(seed), np.radians(9), 6e-3)
+    targets = paper_targets(roi_over_apex(X, 0.01), 60, 1)
+    records = [r for r in simulate_probes(surface, X, targets, 500.0) if r.status == "ok"]
+    return surface, X, records
+
+
 def test_a_pose_short_of_its_touches_least_squares_minimum_says_so():
     """The paper's CMU (point to point on closest points) can stop where the
     point-to-plane cost of its own touches still falls: on a small ellipsoid
     top at a drawn pose (seed 1) it stopped 1.43 mm from that minimum, which
     lies at the true pose. Its bound adds the offset and the flag names it;
     the robust method's answer is such a minimum (offset about 0)."""
-    from models.organs import ellipsoid_top
-
-    surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
-    X = random_pose(np.random.default_rng(1), np.radians(9), 6e-3)
-    targets = paper_targets(roi_over_apex(X, 0.01), 60, 1)
-    records = [r for r in simulate_probes(surface, X, targets, 500.0) if r.status == "ok"]
+    surface, X, records = _small_ellipsoid_session(1)
     pts = points(records)
     cmu = register(surface, records, method="cmu")
     robust = register(surface, records)
@@ -427,12 +434,7 @@ def test_a_cmu_answer_in_another_minimum_than_the_best_fitting_one_is_not_vouche
     cannot tell. The touches' other minima (``least_squares_minima``) hold
     the true pose, which fits them far better: weighed by their fit, the
     spread measured from the CMU's pose is its error, and the flag is down."""
-    from models.organs import ellipsoid_top
-
-    surface = SurfaceModel(ellipsoid_top(0.015, 0.025))
-    X = random_pose(np.random.default_rng(0), np.radians(9), 6e-3)
-    targets = paper_targets(roi_over_apex(X, 0.01), 60, 1)
-    records = [r for r in simulate_probes(surface, X, targets, 500.0) if r.status == "ok"]
+    surface, X, records = _small_ellipsoid_session(0)
     pts = points(records)
     cmu = register(surface, records, method="cmu")
     error = registration_rms(cmu.transform, X, pts)
