@@ -514,6 +514,74 @@ def test_a_touch_bias_that_follows_the_stiffness_is_estimated_with_the_pose(phan
     assert "touch bias" not in registration_note(plain)
 
 
+def _blob_touches(phantom, bias, draws, limits=None):
+    """80 touches on the phantom at the paper's pose over a 9 mm stiff blob
+    (six times the soft tissue), each moved along its normal by ``bias(point
+    R, over the blob)`` and by 0.1 mm of noise; registered from the true pose
+    with the noise stated, ``draws`` times: [(RMS error, uncertainty)]."""
+    center = np.array([0.006, 0.004, 0.0])
+    field = _stiff_blob(PAPER_X_CR, center, radius=9e-3)
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
+    records = [r for r in simulate_probes(phantom, PAPER_X_CR, targets, field) if r.status == "ok"]
+    over = field(transform_points(PAPER_X_CR, np.array([r.contact_point for r in records]))) > 1e3
+    assert over.sum() >= 6
+    pts = points(records)
+    out = []
+    for d in range(draws):
+        rng = np.random.default_rng(d)
+        moved = [
+            dataclasses.replace(
+                r,
+                contact_point=r.contact_point
+                + (bias(r.contact_point - center, s) + rng.normal(0, 1e-4)) * r.normal,
+            )
+            for r, s in zip(records, over, strict=True)
+        ]
+        result = register(
+            phantom,
+            moved,
+            initial_guesses=[PAPER_X_CR],
+            noise_m=1e-4,
+            limits=limits or TrustLimits(bootstrap_draws=0),
+        )
+        out.append((registration_rms(result.transform, PAPER_X_CR, pts), result.uncertainty))
+    return out
+
+
+def test_the_touch_bias_models_test_rejects_at_its_level_when_the_model_holds(phantom):
+    """Touches over the blob reading 0.4 mm deeper, as the log-linear model
+    has it: the fit without them and the fit of all differ by what the noise
+    allows, and the test (``_stiff_disagreement``, at 90 %) rejects about one
+    draw in ten (measured: 6 of 40)."""
+    runs = _blob_touches(phantom, lambda p, over: -0.4e-3 * over, 40)
+    rejected = [u.stiff_disagreement_m > u.stiff_disagreement_limit_m for _, u in runs]
+    assert sum(rejected) <= 10
+    assert all(np.isfinite(u.stiff_disagreement_limit_m) for _, u in runs)
+
+
+def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(phantom):
+    """Over the blob the touches read 0.7 mm deep on the mean but from 0.3 to
+    1.7 mm across it (a tilt: no function of the stiffness): the bias term
+    takes the mean, the pose part of the tilt, and the fits with and without
+    those touches disagree beyond the noise. The disagreement is added to the
+    bound, and the reason names it (here under a limit every bound exceeds)."""
+
+    def tilted(p, over):
+        return (-0.7e-3 + 1.0e-3 * np.clip(p[0] / 9e-3, -1.0, 1.0)) * over
+
+    runs = _blob_touches(phantom, tilted, 10, TrustLimits(max_rms_m=0.01e-3, bootstrap_draws=0))
+    named = "touches over stiff tissue pulling the pose"
+    rejected = 0
+    for _, u in runs:
+        beyond = u.stiff_disagreement_m > u.stiff_disagreement_limit_m
+        rejected += beyond
+        assert any(named in r for r in u.reasons) == beyond
+        if beyond:
+            assert u.linear_rms_bound_m >= u.stiff_disagreement_m
+        assert u.summary()["stiff_disagreement_mm"] == pytest.approx(u.stiff_disagreement_m * 1e3)
+    assert rejected >= 8
+
+
 def test_the_touch_bias_term_is_left_out_where_the_stiffness_is_uniform(phantom):
     """No stiffness spread, no stiffness-borne bias: the term is not
     estimated and the pose and its floor are those without it."""
@@ -528,6 +596,7 @@ def test_the_touch_bias_term_is_left_out_where_the_stiffness_is_uniform(phantom)
     )
     np.testing.assert_allclose(joint.transform, plain.transform, atol=1e-9)
     assert np.isnan(joint.uncertainty.touch_bias_m)
+    assert np.isnan(joint.uncertainty.stiff_disagreement_m)  # no bias term, nothing to test
     assert joint.uncertainty.floor_rms_m == pytest.approx(plain.uncertainty.floor_rms_m, rel=1e-6)
 
 

@@ -78,6 +78,10 @@ RESTART_SHIFT_M = 1.5e-3
 # The other minima polished for the minima's mean (``_polish_likely``): those
 # within this chi^2 of the chosen one (a likelihood ratio of 1000).
 _LIKELY_DELTA_CHI2 = 2 * np.log(1e3)
+# ``_stiff_disagreement`` tests the touch-bias model only with this many
+# touches stiffer than e times the median, and this many others.
+_MIN_STIFF_TOUCHES = 3
+_MIN_SOFT_TOUCHES = 12
 # The median absolute deviation of a normal sample is 0.6745 sigma.
 _MAD_TO_SIGMA = 1.4826
 # The MAD's Gaussian efficiency (Rousseeuw and Croux 1993: 37 %): a scale
@@ -388,6 +392,12 @@ class PoseUncertainty:
             pose and the least-squares minimum its touches reach from it
             (about 0 for the robust method; the paper's CMU stops short of
             it), m.
+        stiff_disagreement_m, stiff_disagreement_limit_m: How far the pose
+            of the touches not over stiff tissue lies from the pose of all
+            of them, and the ``confidence`` quantile of that distance under
+            the touches' noise alone (``_stiff_disagreement``), m; when the
+            first exceeds the second it is added to both bounds. NaN when
+            not tested (no touch-bias term, too few touches either side).
         confidence: The probability ``rms_bound_m`` is stated at.
         transform: The X_CR it describes: the chosen minimum, or with
             ``mean`` the minima's posterior mean (``minima_mean``); the
@@ -415,6 +425,8 @@ class PoseUncertainty:
     linear_rms_bound_m: float = float("nan")
     bootstrap_rms_m: float = float("nan")
     offset_from_minimum_m: float = 0.0
+    stiff_disagreement_m: float = float("nan")
+    stiff_disagreement_limit_m: float = float("nan")
     confidence: float = float("nan")
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
@@ -455,6 +467,8 @@ class PoseUncertainty:
             "linear_rms_bound_mm": self.linear_rms_bound_m * 1e3,
             "bootstrap_rms_mm": self.bootstrap_rms_m * 1e3,
             "offset_from_minimum_mm": self.offset_from_minimum_m * 1e3,
+            "stiff_disagreement_mm": self.stiff_disagreement_m * 1e3,
+            "stiff_disagreement_limit_mm": self.stiff_disagreement_limit_m * 1e3,
             "rms_bound_confidence": self.confidence,
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
@@ -751,6 +765,14 @@ def pose_uncertainty(
     ) < max(np.hypot(floor, cad_floor), 1e-6)
     bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
+    disagreement, disagreement_limit = _stiff_disagreement(
+        surface, A, T, J, z, inverse, sigma, C if stated else None, P_R, P - center, limits, dof
+    )
+    if disagreement > disagreement_limit:
+        # The touch-bias model fails over the stiff tissue: the pose is
+        # within the soft touches' bound of where they alone put it.
+        bound = bound + disagreement
+        bootstrap_bound = bootstrap_bound + disagreement
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if offset > limits.max_rms_m:
@@ -796,6 +818,12 @@ def pose_uncertainty(
             )
         if spread:
             parts.append(f"other minima that fit about as well {spread * 1e3:.2f} mm")
+        if disagreement > disagreement_limit:
+            parts.append(
+                f"the touches over stiff tissue pulling the pose {disagreement * 1e3:.2f} mm "
+                f"from where the rest put it (their noise allows {disagreement_limit * 1e3:.2f}"
+                " mm: their touch bias does not follow the model)"
+            )
         part = f"the touches' noise {floor * 1e3:.2f} mm"
         if parts:
             part += ", " + ", ".join(parts)
@@ -836,6 +864,8 @@ def pose_uncertainty(
         rms_bound_m=max(bound, bootstrap_bound) if len(bootstrap) else bound,
         linear_rms_bound_m=bound,
         offset_from_minimum_m=offset,
+        stiff_disagreement_m=disagreement,
+        stiff_disagreement_limit_m=disagreement_limit,
         bootstrap_rms_m=(
             float(np.sqrt(np.mean(bootstrap**2))) if len(bootstrap) else float("nan")
         ),
@@ -845,6 +875,62 @@ def pose_uncertainty(
         minima_weights=minima[0],
         estimate="mean" if use_mean else "mode",
     )
+
+
+def _stiff_disagreement(surface, A, T, J, z, inverse, sigma, covariance, points, d, limits, dof):
+    """A specification test of the touch-bias model: (d, limit), m.
+
+    The touch bias is modelled as linear in log stiffness
+    (``touch_bias_regressor``). Over a stiff inclusion buried under soft
+    tissue it is not: at the paper's noise the soft layer's force stays in
+    the noise, the touch reads at the inclusion, and on the shared liver
+    (seeds 0-19) the touches over its tumour, with the bias fitted, still
+    moved the pose by up to 1.75 mm while their residuals looked as small
+    as the rest (the pose had taken the error up: a feasible GLS on the
+    residuals' scales could not see it). So the pose is fitted again from
+    T without the touches stiffer than e times the median (z > 1) and
+    without the bias term, and its distance d from T (the RMS over the
+    probed points) is set against what the touches' noise alone lets two
+    such fits differ by. Under the model both fits are consistent and the
+    one on all touches is efficient, so their difference has the covariance
+    V_soft - V_all (Hausman 1978); ``limit`` is its ``confidence`` quantile
+    over the points (``rms_quantile``). Beyond it, the pose is as far from
+    the truth as the soft touches' fit is, plus d (the triangle
+    inequality): ``pose_uncertainty`` adds d to its bounds.
+
+    Args:
+        J: (k, 6 or 7) the residuals' Jacobian at T (the bias column last).
+        z: The touch-bias regressor, or None (then untested).
+        inverse: The inverse of the information of all touches (pose and
+            bias), m^2.
+        covariance: (k, k) the residuals' covariance under a stated CAD
+            error, or None.
+        points, d: The probed points in R, and the same posed by T about the
+            touches' centre (``pose_jacobian``'s), m.
+
+    Returns:
+        (d, limit), both NaN when untested: no bias term, fewer than
+        ``_MIN_STIFF_TOUCHES`` stiff touches, or fewer than
+        ``_MIN_SOFT_TOUCHES`` others.
+    """
+    nan = (float("nan"), float("nan"))
+    if z is None:
+        return nan
+    stiff = np.asarray(z, dtype=float) > 1.0
+    soft = ~stiff
+    if stiff.sum() < _MIN_STIFF_TOUCHES or soft.sum() < _MIN_SOFT_TOUCHES:
+        return nan
+    C_soft = None if covariance is None else covariance[np.ix_(soft, soft)]
+    T_soft = refine_point_to_plane(
+        surface, A[soft], T, scale=sigma, robust=False, covariance=C_soft
+    )[0]
+    Js = J[soft, :6]
+    information = Js.T @ (Js / sigma**2 if C_soft is None else np.linalg.solve(C_soft, Js))
+    D = np.linalg.pinv(information) - inverse[:6, :6]
+    w, U = np.linalg.eigh(0.5 * (D + D.T))
+    D = (U * np.maximum(w, 0.0)) @ U.T
+    limit = rms_quantile(D, d, limits.confidence, dof=dof)
+    return registration_rms(T_soft, T, points), limit
 
 
 def bootstrap_rms(
