@@ -766,7 +766,20 @@ def pose_uncertainty(
     bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
     disagreement, disagreement_limit = _stiff_disagreement(
-        surface, A, T, J, z, inverse, sigma, C if stated else None, P_R, P - center, limits, dof
+        surface,
+        A,
+        T,
+        J,
+        z,
+        beta,
+        bias_prior_m,
+        inverse,
+        sigma,
+        C if stated else None,
+        P_R,
+        P - center,
+        limits,
+        dof,
     )
     if disagreement > disagreement_limit:
         # The touch-bias model fails over the stiff tissue: the pose is
@@ -877,7 +890,9 @@ def pose_uncertainty(
     )
 
 
-def _stiff_disagreement(surface, A, T, J, z, inverse, sigma, covariance, points, d, limits, dof):
+def _stiff_disagreement(
+    surface, A, T, J, z, beta, bias_prior_m, inverse, sigma, covariance, points, d, limits, dof
+):
     """A specification test of the touch-bias model: (d, limit), m.
 
     The touch bias is modelled as linear in log stiffness
@@ -888,8 +903,8 @@ def _stiff_disagreement(surface, A, T, J, z, inverse, sigma, covariance, points,
     moved the pose by up to 1.75 mm while their residuals looked as small
     as the rest (the pose had taken the error up: a feasible GLS on the
     residuals' scales could not see it). So the pose is fitted again from
-    T without the touches stiffer than e times the median (z > 1) and
-    without the bias term, and its distance d from T (the RMS over the
+    T without the touches stiffer than e times the median (z > 1), the
+    bias term kept for the rest, and its distance d from T (the RMS over the
     probed points) is set against what the touches' noise alone lets two
     such fits differ by. Under the model both fits are consistent and the
     one on all touches is efficient, so their difference has the covariance
@@ -922,11 +937,21 @@ def _stiff_disagreement(surface, A, T, J, z, inverse, sigma, covariance, points,
         return nan
     C_soft = None if covariance is None else covariance[np.ix_(soft, soft)]
     T_soft = refine_point_to_plane(
-        surface, A[soft], T, scale=sigma, robust=False, covariance=C_soft
+        surface,
+        A[soft],
+        T,
+        scale=sigma,
+        robust=False,
+        z=z[soft],
+        beta=beta,
+        bias_prior_m=bias_prior_m,
+        covariance=C_soft,
     )[0]
-    Js = J[soft, :6]
+    Js = J[soft]
     information = Js.T @ (Js / sigma**2 if C_soft is None else np.linalg.solve(C_soft, Js))
-    D = np.linalg.pinv(information) - inverse[:6, :6]
+    if bias_prior_m:
+        information[6, 6] += 1.0 / bias_prior_m**2
+    D = np.linalg.pinv(information)[:6, :6] - inverse[:6, :6]
     w, U = np.linalg.eigh(0.5 * (D + D.T))
     D = (U * np.maximum(w, 0.0)) @ U.T
     limit = rms_quantile(D, d, limits.confidence, dof=dof)
