@@ -898,11 +898,13 @@ def _stiff_disagreement(
     The touch bias is modelled as linear in log stiffness
     (``touch_bias_regressor``). Over a stiff inclusion buried under soft
     tissue it is not: at the paper's noise the soft layer's force stays in
-    the noise, the touch reads at the inclusion, and on the shared liver
-    (seeds 0-19) the touches over its tumour, with the bias fitted, still
-    moved the pose by up to 1.75 mm while their residuals looked as small
-    as the rest (the pose had taken the error up: a feasible GLS on the
-    residuals' scales could not see it). So the pose is fitted again from
+    the noise, the touch reads at the inclusion (about 1 mm deep on the
+    shared liver's tumour, buried 1 mm), and the pose takes up what the
+    fitted bias leaves: on the shared liver at seed 19 the answer was 2.05
+    mm off and vouched for (bound 0.78 mm), its residuals as small over the
+    tumour as elsewhere (a feasible GLS on the residuals' scales could not
+    see it), and the fit without those touches 1.55 mm away from it, where
+    the noise allows 0.36 mm. So the pose is fitted again from
     T without the touches stiffer than e times the median (z > 1), the
     bias term kept for the rest, and its distance d from T (the RMS over the
     probed points) is set against what the touches' noise alone lets two
