@@ -538,17 +538,18 @@ class TrustLimits:
     # linearized covariance (as Censi's closed form, which Brossard,
     # Bonnabel and Barrau 2020 found optimistic) misses how far a curved,
     # flat-bottomed valley lets the pose go. On the registration benchmark
-    # (``analysis/registration/generalization_seeds0-16.md``, at 1b72558: 7
-    # organs, the session logs of seeds 0-16 registered again), with the
+    # (``analysis/registration/generalization_seeds0-19.md``, at 9be78b8: 7
+    # organs, the session logs of seeds 0-19 registered again), with the
     # paper's noise and the exact CAD model the reported bound covered the
-    # true error in 106 of 119 runs and the flag vouched for 3 above 1 mm
+    # true error in 128 of 140 runs and the flag vouched for 2 above 1 mm
     # (the shared liver: its tumour's touch bias against the linear model,
-    # which no draw from the model sees); with the CAD error stated, 372 of
-    # 476 and 2. Drawn about the data instead (before 37897b2), each draw
-    # had carried the data's own residuals and the fitted bias twice: wider
-    # bounds by accident, and on the small patch of
-    # tests/test_point_to_plane.py a coverage of 0.97 where the model's
-    # draws give 0.93.
+    # which no draw from the model sees; ``_stiff_disagreement`` catches it
+    # when the touches over the tumour pull the pose, 2 of the 4 runs it
+    # had vouched for); with the CAD error stated, 448 of 560 and 1. Drawn
+    # about the data instead (before 37897b2), each draw had carried the
+    # data's own residuals and the fitted bias twice: wider bounds by
+    # accident, and on the small patch of tests/test_point_to_plane.py a
+    # coverage of 0.97 where the model's draws give 0.93.
     # 0: the linearized bound alone (a session's running registrations, one
     # a probe).
     bootstrap_draws: int = 32
