@@ -822,6 +822,13 @@ def pose_uncertainty(
             f"solution (its noise and bias) are within {bootstrap_bound * 1e3:.2f} mm of it "
             f"(the linearized bound {bound * 1e3:.2f} mm): the pose lies in a valley that "
             "lets it go further than its curvature says"
+            + (
+                f"; both bounds count the touches over stiff tissue pulling the pose "
+                f"{disagreement * 1e3:.2f} mm from where the rest put it (their noise allows "
+                f"{disagreement_limit * 1e3:.2f} mm)"
+                if disagreement > disagreement_limit
+                else ""
+            )
         )
     if bound > limits.max_rms_m:
         parts = []
