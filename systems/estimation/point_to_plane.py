@@ -650,10 +650,7 @@ def pose_uncertainty(
     # (the fit is then generalized least squares, ``register_touches``).
     K = cad_error.covariance(A) if stated else np.zeros((k, k))
     C = sigma**2 * np.eye(k) + K
-    Jw = np.linalg.solve(C, J) if stated else J / sigma**2
-    information = J.T @ Jw
-    if with_bias and bias_prior_m:
-        information[6, 6] += 1.0 / bias_prior_m**2
+    information, Jw = _information(J, sigma, C if stated else None, bias_prior_m)
     inverse = np.linalg.pinv(information)
     # The estimate's sensitivity to the residuals, G = (J^T C^-1 J)^-1 J^T C^-1,
     # and each part's covariance through it (their sum is the inverse).
@@ -782,11 +779,16 @@ def pose_uncertainty(
         limits,
         dof,
     )
+    pulled = ""
     if disagreement > disagreement_limit:
         # The touch-bias model fails over the stiff tissue: the pose is
         # within the soft touches' bound of where they alone put it.
         bound = bound + disagreement
         bootstrap_bound = bootstrap_bound + disagreement
+        pulled = (
+            f"the touches over stiff tissue pulling the pose {disagreement * 1e3:.2f} mm from "
+            f"where the rest put it (their noise allows {disagreement_limit * 1e3:.2f} mm"
+        )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if offset > limits.max_rms_m:
@@ -822,13 +824,7 @@ def pose_uncertainty(
             f"solution (its noise and bias) are within {bootstrap_bound * 1e3:.2f} mm of it "
             f"(the linearized bound {bound * 1e3:.2f} mm): the pose lies in a valley that "
             "lets it go further than its curvature says"
-            + (
-                f"; both bounds count the touches over stiff tissue pulling the pose "
-                f"{disagreement * 1e3:.2f} mm from where the rest put it (their noise allows "
-                f"{disagreement_limit * 1e3:.2f} mm)"
-                if disagreement > disagreement_limit
-                else ""
-            )
+            + (f"; both bounds count {pulled})" if pulled else "")
         )
     if bound > limits.max_rms_m:
         parts = []
@@ -839,12 +835,8 @@ def pose_uncertainty(
             )
         if spread:
             parts.append(f"other minima that fit about as well {spread * 1e3:.2f} mm")
-        if disagreement > disagreement_limit:
-            parts.append(
-                f"the touches over stiff tissue pulling the pose {disagreement * 1e3:.2f} mm "
-                f"from where the rest put it (their noise allows {disagreement_limit * 1e3:.2f}"
-                " mm: their touch bias does not follow the model)"
-            )
+        if pulled:
+            parts.append(pulled + ": their touch bias does not follow the model)")
         part = f"the touches' noise {floor * 1e3:.2f} mm"
         if parts:
             part += ", " + ", ".join(parts)
@@ -896,6 +888,20 @@ def pose_uncertainty(
         minima_weights=minima[0],
         estimate="mean" if use_mean else "mode",
     )
+
+
+def _information(J, sigma, covariance=None, bias_prior_m=None):
+    """The Fisher information of residuals with Jacobian J: (J^T C^-1 J, C^-1 J).
+
+    C is ``covariance`` (a stated CAD error's, generalized least squares) or
+    sigma^2 I; with a bias column (J's seventh) and ``bias_prior_m``, the
+    bias's Gaussian prior is added to its diagonal entry.
+    """
+    Jw = J / sigma**2 if covariance is None else np.linalg.solve(covariance, J)
+    information = J.T @ Jw
+    if J.shape[1] > 6 and bias_prior_m:
+        information[6, 6] += 1.0 / bias_prior_m**2
+    return information, Jw
 
 
 def _stiff_disagreement(
@@ -957,11 +963,8 @@ def _stiff_disagreement(
         bias_prior_m=bias_prior_m,
         covariance=C_soft,
     )[0]
-    Js = J[soft]
-    information = Js.T @ (Js / sigma**2 if C_soft is None else np.linalg.solve(C_soft, Js))
-    if bias_prior_m:
-        information[6, 6] += 1.0 / bias_prior_m**2
-    D = np.linalg.pinv(information)[:6, :6] - inverse[:6, :6]
+    D = np.linalg.pinv(_information(J[soft], sigma, C_soft, bias_prior_m)[0])[:6, :6]
+    D = D - inverse[:6, :6]
     w, U = np.linalg.eigh(0.5 * (D + D.T))
     D = (U * np.maximum(w, 0.0)) @ U.T
     limit = rms_quantile(D, d, limits.confidence, dof=dof)
@@ -1415,6 +1418,13 @@ def _whitening_of(covariance):
     return solve_triangular(L, np.eye(len(L)), lower=True)
 
 
+def _restart_guesses(T, A):
+    """The local restarts' seeds about T (T itself first): the default seeds'
+    pattern, ``RESTART_ANGLE_DEG`` and ``RESTART_SHIFT_M`` wide, about the
+    touches A's centroid."""
+    return default_initial_guesses(T, A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M)
+
+
 def least_squares_minima(surface, A, T, seeds, max_iterations=100):
     """The point-to-plane least-squares minima of touches A about a pose T
     that is not one: [(T_k, 0.0)], the best-fitting first.
@@ -1437,13 +1447,10 @@ def least_squares_minima(surface, A, T, seeds, max_iterations=100):
     Returns:
         The minima, ordered by their sum of squared residuals (no touch bias).
     """
-    from systems.estimation.registration import default_initial_guesses
-
     A = np.asarray(A, dtype=float)
     T = np.asarray(T, dtype=float)
-    local = default_initial_guesses(T, A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M)
     found = []
-    for T0 in [*local, *seeds]:
+    for T0 in [*_restart_guesses(T, A), *seeds]:
         T_k, r = refine_point_to_plane(
             surface, A, np.asarray(T0, dtype=float), max_iterations=max_iterations, robust=False
         )[:2]
@@ -1573,10 +1580,7 @@ def register_touches(
         # few degrees apart that the wide seeds step over (noise-free, on a
         # 15 mm curvature radius: the chosen one 1.26 mm off, one 3 degrees
         # away 0.05 mm).
-        local = default_initial_guesses(
-            results[k][0], A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M
-        )[1:]
-        results += refine_all(local)
+        results += refine_all(_restart_guesses(results[k][0], A)[1:])
         previous, (k, costs, admissible) = k, choose(results)
         if k == previous:
             break
@@ -1710,8 +1714,7 @@ def _gls_multi_start(surface, A, solutions, covariance, polish, bound, restarts)
     k = int(np.argmin(costs))
     for _ in range(restarts):
         T0, b0 = found[k][0], found[k][1]
-        local = default_initial_guesses(T0, A, np.radians(RESTART_ANGLE_DEG), RESTART_SHIFT_M)
-        found += [polished(T_, b0) for T_ in local[1:]]
+        found += [polished(T_, b0) for T_ in _restart_guesses(T0, A)[1:]]
         costs = [f[4] for f in found]
         previous, k = k, int(np.argmin(costs))
         if k == previous:
