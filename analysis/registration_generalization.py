@@ -262,6 +262,7 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
                 offset_mm=u.offset_from_minimum_m * 1e3,
                 stiff_disagreement_mm=u.stiff_disagreement_m * 1e3,
                 stiff_disagreement_limit_mm=u.stiff_disagreement_limit_m * 1e3,
+                stiff_shift_mm=u.stiff_shift_m * 1e3,
                 residual_mm=u.residual_rms_m * 1e3,
                 condition=u.condition_number,
                 trusted=u.trusted,
@@ -405,7 +406,7 @@ def _read_rows(path):
     numeric |= {"model_floor_mm", "gls_floor_mm", "gls_noisy_floor_mm"}
     numeric |= {"cad_floor_mm", "total_floor_mm"}
     numeric |= {"bound_mm", "linear_bound_mm", "bootstrap_mm", "offset_mm"}
-    numeric |= {"stiff_disagreement_mm", "stiff_disagreement_limit_mm"}
+    numeric |= {"stiff_disagreement_mm", "stiff_disagreement_limit_mm", "stiff_shift_mm"}
     rows = []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):

@@ -563,8 +563,9 @@ def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(
     """Over the blob the touches read 0.7 mm deep on the mean but from 0.3 to
     1.7 mm across it (a tilt: no function of the stiffness): the bias term
     takes the mean, the pose part of the tilt, and the fits with and without
-    those touches disagree beyond the noise. The disagreement is added to the
-    bound, and the reason names it (here under a limit every bound exceeds)."""
+    those touches disagree beyond the noise. The pose's distance from the
+    soft touches' fit is added to the bound, and the reason names it (here
+    under a limit every bound exceeds)."""
 
     def tilted(p, over):
         return (-0.7e-3 + 1.0e-3 * np.clip(p[0] / 9e-3, -1.0, 1.0)) * over
@@ -576,8 +577,13 @@ def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(
         beyond = u.stiff_disagreement_m > u.stiff_disagreement_limit_m
         rejected += beyond
         assert any(named in r for r in u.reasons) == beyond
+        # What the bounds add is the distance from the pose reported; with
+        # one seed that is the fit's own minimum, so the test's distance.
+        assert np.isfinite(u.stiff_shift_m) == beyond
         if beyond:
-            assert u.linear_rms_bound_m >= u.stiff_disagreement_m
+            assert u.estimate == "mode"
+            assert u.stiff_shift_m == pytest.approx(u.stiff_disagreement_m, rel=1e-9)
+            assert u.linear_rms_bound_m >= u.stiff_shift_m
         assert u.summary()["stiff_disagreement_mm"] == pytest.approx(u.stiff_disagreement_m * 1e3)
     assert rejected >= 8
 

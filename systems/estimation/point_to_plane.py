@@ -395,9 +395,13 @@ class PoseUncertainty:
         stiff_disagreement_m, stiff_disagreement_limit_m: How far the pose
             of the touches not over stiff tissue lies from the pose of all
             of them, and the ``confidence`` quantile of that distance under
-            the touches' noise alone (``_stiff_disagreement``), m; when the
-            first exceeds the second it is added to both bounds. NaN when
+            the touches' noise alone (``_stiff_disagreement``), m. NaN when
             not tested (no touch-bias term, too few touches either side).
+        stiff_shift_m: When the first exceeds the second, the distance
+            from the pose reported (``transform``) to the soft touches' pose,
+            added to both bounds (the triangle inequality: the pose
+            reported is within that of where the soft touches put it); NaN
+            when the test did not reject, m.
         confidence: The probability ``rms_bound_m`` is stated at.
         transform: The X_CR it describes: the chosen minimum, or with
             ``mean`` the minima's posterior mean (``minima_mean``); the
@@ -427,6 +431,7 @@ class PoseUncertainty:
     offset_from_minimum_m: float = 0.0
     stiff_disagreement_m: float = float("nan")
     stiff_disagreement_limit_m: float = float("nan")
+    stiff_shift_m: float = float("nan")
     confidence: float = float("nan")
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
@@ -469,6 +474,7 @@ class PoseUncertainty:
             "offset_from_minimum_mm": self.offset_from_minimum_m * 1e3,
             "stiff_disagreement_mm": self.stiff_disagreement_m * 1e3,
             "stiff_disagreement_limit_mm": self.stiff_disagreement_limit_m * 1e3,
+            "stiff_shift_mm": self.stiff_shift_m * 1e3,
             "rms_bound_confidence": self.confidence,
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
@@ -763,7 +769,7 @@ def pose_uncertainty(
     ) < max(np.hypot(floor, cad_floor), 1e-6)
     bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
-    disagreement, disagreement_limit = _stiff_disagreement(
+    disagreement, disagreement_limit, T_soft = _stiff_disagreement(
         surface,
         A,
         T,
@@ -780,14 +786,19 @@ def pose_uncertainty(
         dof,
     )
     pulled = ""
+    shift = float("nan")
     if disagreement > disagreement_limit:
-        # The touch-bias model fails over the stiff tissue: the pose is
-        # within the soft touches' bound of where they alone put it.
-        bound = bound + disagreement
-        bootstrap_bound = bootstrap_bound + disagreement
+        # The touch-bias model fails over the stiff tissue: the pose reported
+        # is within the soft touches' bound of where they alone put it, plus
+        # its distance from there (the triangle inequality, from the pose
+        # reported: the minima's mean when it is reported, not T).
+        shift = registration_rms(T_soft, estimate[0], P_R)
+        bound = bound + shift
+        bootstrap_bound = bootstrap_bound + shift
         pulled = (
             f"the touches over stiff tissue pulling the pose {disagreement * 1e3:.2f} mm from "
-            f"where the rest put it (their noise allows {disagreement_limit * 1e3:.2f} mm"
+            f"where the rest put it (their noise allows {disagreement_limit * 1e3:.2f} mm; "
+            f"the pose reported is {shift * 1e3:.2f} mm from there"
         )
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
@@ -879,6 +890,7 @@ def pose_uncertainty(
         offset_from_minimum_m=offset,
         stiff_disagreement_m=disagreement,
         stiff_disagreement_limit_m=disagreement_limit,
+        stiff_shift_m=shift,
         bootstrap_rms_m=(
             float(np.sqrt(np.mean(bootstrap**2))) if len(bootstrap) else float("nan")
         ),
@@ -926,8 +938,10 @@ def _stiff_disagreement(
     one on all touches is efficient, so their difference has the covariance
     V_soft - V_all (Hausman 1978); ``limit`` is its ``confidence`` quantile
     over the points (``rms_quantile``). Beyond it, the pose is as far from
-    the truth as the soft touches' fit is, plus d (the triangle
-    inequality): ``pose_uncertainty`` adds d to its bounds.
+    the truth as the soft touches' fit is, plus its distance from that
+    fit (the triangle inequality): ``pose_uncertainty`` adds the distance
+    of the pose it reports (which is T, or the minima's mean) to its
+    bounds.
 
     Args:
         J: (k, 6 or 7) the residuals' Jacobian at T (the bias column last).
@@ -940,11 +954,11 @@ def _stiff_disagreement(
             touches' centre (``pose_jacobian``'s), m.
 
     Returns:
-        (d, limit), both NaN when untested: no bias term, fewer than
-        ``_MIN_STIFF_TOUCHES`` stiff touches, or fewer than
-        ``_MIN_SOFT_TOUCHES`` others.
+        (d, limit, T_soft), the soft touches' pose last; NaN, NaN and None
+        when untested: no bias term, fewer than ``_MIN_STIFF_TOUCHES``
+        stiff touches, or fewer than ``_MIN_SOFT_TOUCHES`` others.
     """
-    nan = (float("nan"), float("nan"))
+    nan = (float("nan"), float("nan"), None)
     if z is None:
         return nan
     stiff = np.asarray(z, dtype=float) > 1.0
@@ -968,7 +982,7 @@ def _stiff_disagreement(
     w, U = np.linalg.eigh(0.5 * (D + D.T))
     D = (U * np.maximum(w, 0.0)) @ U.T
     limit = rms_quantile(D, d, limits.confidence, dof=dof)
-    return registration_rms(T_soft, T, points), limit
+    return registration_rms(T_soft, T, points), limit, T_soft
 
 
 def bootstrap_rms(
