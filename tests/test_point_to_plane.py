@@ -514,11 +514,12 @@ def test_a_touch_bias_that_follows_the_stiffness_is_estimated_with_the_pose(phan
     assert "touch bias" not in registration_note(plain)
 
 
-def _blob_touches(phantom, bias, draws, limits=None):
+def _blob_touches(phantom, bias, draws, limits=None, noise_m=1e-4):
     """80 touches on the phantom at the paper's pose over a 9 mm stiff blob
     (six times the soft tissue), each moved along its normal by ``bias(point
-    R, over the blob)`` and by 0.1 mm of noise; registered from the true pose
-    with the noise stated, ``draws`` times: [(RMS error, uncertainty)]."""
+    R, over the blob)`` and by ``noise_m`` of noise (0.1 mm); registered from
+    the true pose with the noise stated, ``draws`` times: [(RMS error,
+    uncertainty)]."""
     center = np.array([0.006, 0.004, 0.0])
     field = _stiff_blob(PAPER_X_CR, center, radius=9e-3)
     targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
@@ -533,7 +534,7 @@ def _blob_touches(phantom, bias, draws, limits=None):
             dataclasses.replace(
                 r,
                 contact_point=r.contact_point
-                + (bias(r.contact_point - center, s) + rng.normal(0, 1e-4)) * r.normal,
+                + (bias(r.contact_point - center, s) + rng.normal(0, noise_m)) * r.normal,
             )
             for r, s in zip(records, over, strict=True)
         ]
@@ -541,7 +542,7 @@ def _blob_touches(phantom, bias, draws, limits=None):
             phantom,
             moved,
             initial_guesses=[PAPER_X_CR],
-            noise_m=1e-4,
+            noise_m=noise_m,
             limits=limits or TrustLimits(bootstrap_draws=0),
         )
         out.append((registration_rms(result.transform, PAPER_X_CR, pts), result.uncertainty))
@@ -586,6 +587,33 @@ def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(
             assert u.linear_rms_bound_m >= u.stiff_shift_m
         assert u.summary()["stiff_disagreement_mm"] == pytest.approx(u.stiff_disagreement_m * 1e3)
     assert rejected >= 8
+
+
+def test_the_touch_bias_models_test_assumes_no_less_noise_than_the_bounds_do(phantom):
+    """Nearly noise-free touches (1 um) with a 0.06 mm tilt over the blob, as
+    noise-free simulation leaves (Table II's Example 4: 0.09 mm against a
+    limit of 0.05 mm at its 0.01 mm residual scale): the test's limit is
+    taken at ``TrustLimits.min_sigma_m``, the least noise the bounds assume,
+    and does not call that a failed model."""
+
+    def tilted(p, over):
+        return 0.06e-3 * np.clip(p[0] / 9e-3, -1.0, 1.0) * over
+
+    limits = TrustLimits(bootstrap_draws=0)
+    ((_, quiet),) = _blob_touches(phantom, tilted, 1, noise_m=1e-6)
+    ((_, floor),) = _blob_touches(phantom, tilted, 1, noise_m=limits.min_sigma_m)
+    assert quiet.sigma_m == pytest.approx(1e-6)
+    assert quiet.stiff_disagreement_limit_m == pytest.approx(
+        floor.stiff_disagreement_limit_m, rel=0.02
+    )
+    # Not rejected; at the residuals' own scale (the limit scales with the
+    # noise) it would have been, by far (measured: 0.010 mm against 0.014).
+    assert quiet.stiff_disagreement_m < quiet.stiff_disagreement_limit_m
+    assert quiet.stiff_disagreement_m > 10 * quiet.stiff_disagreement_limit_m * (
+        quiet.sigma_m / limits.min_sigma_m
+    )
+    assert np.isnan(quiet.stiff_shift_m)
+    assert not any("stiff tissue" in r for r in quiet.reasons)
 
 
 def test_the_touch_bias_term_is_left_out_where_the_stiffness_is_uniform(phantom):

@@ -777,7 +777,6 @@ def pose_uncertainty(
         z,
         beta,
         bias_prior_m,
-        inverse,
         sigma,
         C if stated else None,
         P_R,
@@ -917,7 +916,7 @@ def _information(J, sigma, covariance=None, bias_prior_m=None):
 
 
 def _stiff_disagreement(
-    surface, A, T, J, z, beta, bias_prior_m, inverse, sigma, covariance, points, d, limits, dof
+    surface, A, T, J, z, beta, bias_prior_m, sigma, covariance, points, d, limits, dof
 ):
     """A specification test of the touch-bias model: (d, limit), m.
 
@@ -946,8 +945,6 @@ def _stiff_disagreement(
     Args:
         J: (k, 6 or 7) the residuals' Jacobian at T (the bias column last).
         z: The touch-bias regressor, or None (then untested).
-        inverse: The inverse of the information of all touches (pose and
-            bias), m^2.
         covariance: (k, k) the residuals' covariance under a stated CAD
             error, or None.
         points, d: The probed points in R, and the same posed by T about the
@@ -977,8 +974,16 @@ def _stiff_disagreement(
         bias_prior_m=bias_prior_m,
         covariance=C_soft,
     )[0]
-    D = np.linalg.pinv(_information(J[soft], sigma, C_soft, bias_prior_m)[0])[:6, :6]
-    D = D - inverse[:6, :6]
+    # The limit at a touch noise of no less than ``min_sigma_m``, as the
+    # bounds take it: noise-free touches' residual scale (0.01 mm on Table
+    # II's Example 4) would otherwise call a 0.09 mm disagreement a failed
+    # model, where the bounds already assume five times that noise.
+    noise = max(sigma, limits.min_sigma_m)
+    if covariance is not None:
+        covariance = covariance + (noise**2 - sigma**2) * np.eye(len(A))
+    C_soft = None if covariance is None else covariance[np.ix_(soft, soft)]
+    D = np.linalg.pinv(_information(J[soft], noise, C_soft, bias_prior_m)[0])[:6, :6]
+    D = D - np.linalg.pinv(_information(J, noise, covariance, bias_prior_m)[0])[:6, :6]
     w, U = np.linalg.eigh(0.5 * (D + D.T))
     D = (U * np.maximum(w, 0.0)) @ U.T
     limit = rms_quantile(D, d, limits.confidence, dof=dof)
