@@ -589,6 +589,45 @@ def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(
     assert rejected >= 8
 
 
+def test_a_rejecting_touch_bias_test_adds_the_reported_poses_distance(phantom, monkeypatch):
+    """The bounds are about the pose reported, here the mean of two minima
+    0.6 mm apart; when the test rejects, what they add is that pose's
+    distance from the soft touches' fit (the triangle inequality from it),
+    not the chosen minimum's."""
+    from systems.estimation import point_to_plane as p2p
+
+    A = np.array([r.contact_point for r in touches(phantom, PAPER_X_CR)])
+    other, soft = np.eye(4), np.eye(4)
+    other[0, 3], soft[1, 3] = 0.6e-3, 0.4e-3
+    other, soft = other @ PAPER_X_CR, soft @ PAPER_X_CR
+    monkeypatch.setattr(
+        p2p, "_minima", lambda *a, **k: (np.array([0.5, 0.5]), [(PAPER_X_CR, 0.0), (other, 0.0)])
+    )
+
+    def uncertainty(test):
+        monkeypatch.setattr(p2p, "_stiff_disagreement", lambda *a, **k: test)
+        return p2p.pose_uncertainty(
+            phantom,
+            A,
+            PAPER_X_CR,
+            noise_m=1e-4,
+            limits=TrustLimits(max_rms_m=0.01e-3, bootstrap_draws=0),  # reasons always
+            solutions=[(PAPER_X_CR, 0.0), (other, 0.0)],
+            mean=True,
+        )
+
+    quiet = uncertainty((float("nan"), float("nan"), None))
+    pulled = uncertainty((1e-3, 0.1e-3, soft))
+    assert pulled.estimate == "mean"
+    np.testing.assert_allclose(pulled.transform, quiet.transform)
+    shift = registration_rms(soft, pulled.transform, A)
+    assert abs(shift - registration_rms(soft, PAPER_X_CR, A)) > 0.02e-3
+    assert pulled.stiff_shift_m == pytest.approx(shift)
+    assert pulled.linear_rms_bound_m == pytest.approx(quiet.linear_rms_bound_m + shift)
+    assert np.isnan(quiet.stiff_shift_m)
+    assert any("the pose reported is" in r for r in pulled.reasons)
+
+
 def test_the_touch_bias_models_test_assumes_no_less_noise_than_the_bounds_do(phantom):
     """Nearly noise-free touches (1 um) with a 0.06 mm tilt over the blob, as
     noise-free simulation leaves (Table II's Example 4: 0.09 mm against a
