@@ -495,7 +495,8 @@ class TrustLimits:
     confidence: float = 0.9
     # The touch noise the bound assumes at least, m: a noise-free
     # simulation's residuals (a few micrometres, the tissue's mesh) would
-    # vouch for any geometry, eight probes in a 3 mm patch among them.
+    # vouch for any geometry, eight probes in a 3 mm patch among them. The
+    # touch-bias test's limit takes it too (``_stiff_disagreement``).
     min_sigma_m: float = 0.05e-3
     # The normal matrix's condition number (rotations scaled by the touches'
     # RMS radius): a guard for a direction the surface leaves nearly free,
