@@ -22,6 +22,7 @@ from diagrams.sweep import (
     result_columns,
     run_sweep,
 )
+from diagrams.sweep.report import label_strategies
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -210,8 +211,28 @@ def test_tasks_are_every_combination_with_unique_ids():
     # The GP on log stiffness is a value of the same axis.
     logs = parse_sweep(dict(SMALL, gp=["log", "log_ml"])).tasks()
     assert {t.task_id.split("__")[3] for t in logs} == {"gplog", "gplog_ml"}
-    with pytest.raises(SweepError, match="'ln' is not one of fixed, ml, log, log_ml"):
+    with pytest.raises(SweepError, match="'ln' is not one of fixed, ml, log, log_ml, default"):
         parse_sweep(dict(SMALL, gp=["ln"]))
+
+
+def test_a_sweep_runs_each_strategy_with_its_own_gp_unless_told():
+    # What palpate run does for lse (the log GP) is what a sweep measures by
+    # default; the paper's fixed GP for lse is a named variant beside it.
+    own = {t.strategy: t for t in parse_sweep(dict(SMALL, strategies=["ei", "lse"])).tasks()}
+    assert own["ei"].gp == "fixed" and own["lse"].gp == "log"
+    assert "__gp" not in own["lse"].task_id
+    fixed = [t for t in parse_sweep(dict(SMALL, strategies=["lse"], gp=["fixed"])).tasks()]
+    assert {t.gp for t in fixed} == {"fixed"}
+    assert all("__gpfixed__" in t.task_id for t in fixed)
+    rows = [
+        {"strategy": "lse", "gp": "log"},
+        {"strategy": "lse", "gp": "fixed"},
+        {"strategy": "ei", "gp": "fixed"},
+        {"strategy": "joint", "gp": "log"},
+        {"strategy": "ei"},  # a results file from before the gp column
+    ]
+    labels = [r["strategy"] for r in label_strategies(rows)]
+    assert labels == ["lse", "lse+fixed", "ei", "joint", "ei"]
 
 
 def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):

@@ -25,6 +25,7 @@ import sys
 import numpy as np
 
 from diagrams.sweep.results import read_results
+from systems.estimation.constants import default_gp_model
 from systems.estimation.statistics import curve_band, format_interval, mean_interval
 
 
@@ -37,12 +38,14 @@ def _curve(text):
 
 
 def label_strategies(rows):
-    """Each row's strategy as the table names it: ``lse+ml`` for a strategy run
-    with maximum-likelihood GP hyperparameters (a results file from before
-    the ``gp`` column has the paper's fixed ones)."""
+    """Each row's strategy as the table names it: the name alone for the GP
+    the strategy runs with by default (``constants.default_gp_model``: log
+    for lse and joint, fixed for the others), ``lse+fixed`` or ``ei+ml`` for
+    another (a results file from before the ``gp`` column has the paper's
+    fixed one)."""
     for r in rows:
         gp = r.get("gp") or "fixed"
-        if gp != "fixed":
+        if gp != default_gp_model(r["strategy"]):
             r["strategy"] = f"{r['strategy']}+{gp}"
     return rows
 

@@ -11,6 +11,7 @@ from systems.estimation.constants import (
     FIDELITIES,
     GP_MODELS,
     STRATEGY_NAMES,
+    default_gp_model,
 )
 
 DATASET_INITIAL = 19  # the paper's initial design, also on recorded data
@@ -37,7 +38,9 @@ class SweepTask:
             scenario's own budget).
         deformation: The CMU's depth model.
         gp: The GP model (``constants.GP_MODELS``): "fixed" (the paper's),
-            "ml", "log" or "log_ml".
+            "ml", "log" or "log_ml"; "default" (the default) is the
+            strategy's own (``constants.default_gp_model``: log for lse and
+            joint, fixed for the others) and is stored as that name.
     """
 
     kind: str
@@ -47,7 +50,11 @@ class SweepTask:
     fidelity: str
     probes: int | None
     deformation: str = "affine"
-    gp: str = "fixed"
+    gp: str = "default"
+
+    def __post_init__(self):
+        if self.gp == "default":
+            object.__setattr__(self, "gp", default_gp_model(self.strategy))
 
     @property
     def task_id(self):
@@ -56,7 +63,9 @@ class SweepTask:
         stem = os.path.splitext(os.path.basename(path))[0] or path
         target = f"{stem}-{name}" if name else stem
         budget = "default" if self.probes is None else str(self.probes)
-        gp = "" if self.gp == "fixed" else f"__gp{self.gp}"
+        # The strategy's own GP keeps the id without a suffix (for the
+        # paper's strategies, the ids of a results file from before the axis).
+        gp = "" if self.gp == default_gp_model(self.strategy) else f"__gp{self.gp}"
         return (
             f"{target}__{self.fidelity}__{self.strategy}{gp}__p{budget}__{self.deformation}"
             f"__s{self.seed}"
@@ -77,10 +86,11 @@ class Sweep:
     datasets: list[str] = field(default_factory=list)
     # Strategies (systems.estimation.constants.STRATEGY_NAMES).
     strategies: list[str] = field(default_factory=list)
-    # The GP models, each strategy run with each: fixed (the paper's), ml
-    # (maximum likelihood on a schedule), log and log_ml (the same on log
-    # stiffness).
-    gp: list[str] = field(default_factory=lambda: ["fixed"])
+    # The GP models, each strategy run with each: default (each strategy's
+    # own, what palpate run uses: log for lse and joint, fixed for the
+    # others), fixed (the paper's), ml (maximum likelihood on a schedule),
+    # log and log_ml (the same on log stiffness).
+    gp: list[str] = field(default_factory=lambda: ["default"])
     # Seeds of the strategy's choices and the sensor noise (the file may
     # give a count N for 0 .. N-1).
     seeds: list[int] = field(default_factory=list)
@@ -203,7 +213,7 @@ def parse_sweep(data, source="sweep"):
         "datasets": names("datasets"),
         "strategies": names("strategies", STRATEGY_NAMES, required=True),
         "fidelity": names("fidelity", FIDELITIES) or ["quasistatic"],
-        "gp": names("gp", list(GP_MODELS)) or ["fixed"],
+        "gp": names("gp", [*GP_MODELS, "default"]) or ["default"],
     }
     if not expanded["scenarios"] and not expanded["datasets"]:
         fail("scenarios", "the sweep names no scenario and no dataset: give one or both")

@@ -19,9 +19,10 @@ GP_OUTPUTS = ("stiffness", "log")
 # What the GP models when a configuration does not say
 # (``EstimatorConfig.gp_output`` None), by strategy: level-set estimation on
 # log stiffness (fewer probes to the stiff region on all six targets of the
-# strategy statistics, analysis/paper/strategies_log/table.md), every other
+# strategy statistics, analysis/paper/strategies_log/table.md) and so the
+# joint strategy, whose map probes are level-set estimation's; every other
 # strategy on the stiffness, as the paper's.
-STRATEGY_GP_OUTPUT = {"lse": "log"}
+STRATEGY_GP_OUTPUT = {"lse": "log", "joint": "log"}
 
 
 def default_gp_output(strategy):
@@ -94,3 +95,9 @@ DEFAULT_MAX_MISALIGNMENT_M = 0.03
 def gp_model_name(hyperparameters, output):
     """The ``GP_MODELS`` name of (gp_hyperparameters, gp_output)."""
     return {v: k for k, v in GP_MODELS.items()}[(hyperparameters, output)]
+
+
+def default_gp_model(strategy):
+    """The ``GP_MODELS`` name of what ``strategy`` runs with when nothing says:
+    the paper's fixed hyperparameters on its default output ("log" for lse)."""
+    return gp_model_name("fixed", default_gp_output(strategy))
