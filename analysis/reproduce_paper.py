@@ -274,8 +274,8 @@ def strategy_section(folder):
         "N strategy probes past the 19-probe design. The seed drives the strategy's random",
         "choices and the sensor noise (Example 2's); a deterministic strategy on a noise-free",
         "scenario or a replay gives one run for every seed (no interval). The recorded sets",
-        "have no true pose: no registration RMS. Made by",
-        f"`{STRATEGIES_COMMAND}`; the curves are `{STRATEGIES_DIR}/curves.png`.",
+        "have no true pose: no registration RMS.",
+        *_made_by(folder),
         "",
         table,
         "",
@@ -303,6 +303,16 @@ def strategy_section(folder):
                 f.read().strip(),
             ]
     return lines
+
+
+def _made_by(folder):
+    """How the strategy table was made: the folder's ``made.md`` (a sweep run in
+    parts says which parts and commands), else the whole sweep's command."""
+    path = os.path.join(folder, "made.md")
+    if os.path.exists(path):
+        with open(path) as f:
+            return f.read().strip().splitlines()
+    return [f"Made by `{STRATEGIES_COMMAND}`; the curves are `{STRATEGIES_DIR}/curves.png`."]
 
 
 def _best_strategy_line(target, groups, key):

@@ -66,6 +66,12 @@ def test_table_means_intervals_and_failures(tmp_path):
     lines = strategy_section(str(tmp_path / "report"))
     assert any("multimodal: 12.0 probes" in line and "2/3 runs" in line for line in lines)
     assert any("missed" in line for line in lines)  # a run never reached it
+    assert any(line.startswith("Made by `palpate sweep") for line in lines)
+    # A sweep run in parts says how, in the folder's made.md, in its place.
+    (tmp_path / "report" / "made.md").write_text("Seeds 0-9 of the scenarios, at abc1234.\n")
+    lines = strategy_section(str(tmp_path / "report"))
+    assert "Seeds 0-9 of the scenarios, at abc1234." in lines
+    assert not any(line.startswith("Made by") for line in lines)
 
 
 def test_a_missing_or_empty_results_file_is_refused(tmp_path, capsys):
