@@ -235,6 +235,20 @@ def test_a_sweep_runs_each_strategy_with_its_own_gp_unless_told():
     assert labels == ["lse", "lse+fixed", "ei", "joint", "ei"]
 
 
+def test_the_strategy_sweeps_parts_run_each_of_its_tasks_once():
+    # The strategy sweep is run in parts that fit a session; joined, their
+    # results must resume the whole file with nothing left over or run twice.
+    whole = {
+        t.task_id
+        for t in load_sweep(os.path.join(REPO, "analysis/sweeps/strategies.yaml")).tasks()
+    }
+    folder = os.path.join(REPO, "analysis/sweeps/parts")
+    parts = [load_sweep(os.path.join(folder, f)).tasks() for f in sorted(os.listdir(folder))]
+    ids = [t.task_id for tasks in parts for t in tasks]
+    assert len(ids) == len(set(ids)), "a task is in two parts"
+    assert set(ids) == whole, f"not in any part: {sorted(whole - set(ids))[:3]}"
+
+
 def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):
     columns = result_columns([20, 40], 0.8)
     path = tmp_path / "results.csv"
