@@ -83,3 +83,24 @@ def test_a_missing_or_empty_results_file_is_refused(tmp_path, capsys):
         sweep_report.main([str(tmp_path / "empty.csv")])
     assert "no finished task" in capsys.readouterr().err
     assert strategy_section(str(tmp_path / "nothing"))[-1].startswith("Not yet run here")
+
+
+def test_a_sweep_run_in_parts_is_tabled_whole_and_a_task_in_two_parts_refused(tmp_path, capsys):
+    whole = write_results(tmp_path / "whole.csv")
+    with open(whole) as f:
+        header, *lines = f.read().splitlines(keepends=True)
+    (tmp_path / "a.csv").write_text(header + "".join(lines[:2]))
+    (tmp_path / "b.csv").write_text(header + "".join(lines[2:]))
+    assert sweep_report.main([str(whole), "--out", str(tmp_path / "one")]) == 0
+    parts = [str(tmp_path / "a.csv"), str(tmp_path / "b.csv")]
+    assert sweep_report.main([*parts, "--out", str(tmp_path / "two")]) == 0
+    assert "4 runs from" in capsys.readouterr().out
+    with open(tmp_path / "one" / "table.json") as f, open(tmp_path / "two" / "table.json") as g:
+        assert json.load(f) == json.load(g)
+    with pytest.raises(SystemExit):
+        sweep_report.main(parts)  # several files: where the table goes is asked
+    assert "say where with --out" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sweep_report.main([str(whole), parts[0], "--out", str(tmp_path / "three")])
+    err = capsys.readouterr().err
+    assert "is in both" in err and "each task in one of them" in err

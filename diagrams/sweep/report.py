@@ -11,9 +11,14 @@ table (markdown), its numbers (JSON) and a figure of the IoU and RMSE curves
 
 An interval of zero width means every seed gave the same number: a
 deterministic strategy (maximum variance, UCB, grid) on a noise-free
-scenario does not depend on the seed.
+scenario does not depend on the seed, nor does a strategy without random
+choices on a recorded set (the replay's design and data are the seed's too).
 
     python -m diagrams.sweep.report results/sweeps/NAME/results.csv [--out DIR]
+    python -m diagrams.sweep.report PART1.csv PART2.csv ... --out DIR
+
+A sweep run in parts (each part a sweep file of some of its tasks) is
+tabled whole from its parts' results files, each task in one of them.
 """
 
 import argparse
@@ -171,20 +176,40 @@ def figure(rows, path, target_value):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("results", help="a sweep's results.csv")
-    parser.add_argument("--out", help="where to write (default: beside the results)")
+    parser.add_argument(
+        "results",
+        nargs="+",
+        help="a sweep's results.csv, or the results of the parts of one sweep (joined)",
+    )
+    parser.add_argument(
+        "--out", help="where to write (default: beside the results; needed for several)"
+    )
     args = parser.parse_args(argv)
-    if not os.path.exists(args.results):
-        parser.error(f"no results file at {args.results}")
-    rows = label_strategies(read_results(args.results))
+    for path in args.results:
+        if not os.path.exists(path):
+            parser.error(f"no results file at {path}")
+    if len(args.results) > 1 and not args.out:
+        parser.error(f"{len(args.results)} results files are joined: say where with --out")
+    seen, rows = {}, []
+    for path in args.results:
+        for row in read_results(path):
+            if row["task_id"] in seen:
+                parser.error(
+                    f"task {row['task_id']} is in both {seen[row['task_id']]} and {path}: "
+                    "join the parts of one sweep, each task in one of them"
+                )
+            seen[row["task_id"]] = path
+            rows.append(row)
+    rows = label_strategies(rows)
+    source = " + ".join(args.results)
     if not rows:
-        parser.error(f"{args.results} holds no finished task yet")
-    out = args.out or os.path.dirname(os.path.abspath(args.results))
+        parser.error(f"{source} holds no finished task yet")
+    out = args.out or os.path.dirname(os.path.abspath(args.results[0]))
     os.makedirs(out, exist_ok=True)
     groups, checkpoints, target_key = summarize(rows)
     text = table(groups, checkpoints, target_key)
     print(
-        f"{len(rows)} runs from {args.results}: mean [95% CI] over seeds; checkpoints are "
+        f"{len(rows)} runs from {source}: mean [95% CI] over seeds; checkpoints are "
         "strategy probes after the initial design"
     )
     print(text)
