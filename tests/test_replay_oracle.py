@@ -1,9 +1,18 @@
 """The greedy, truth-knowing reference for the strategies on recorded sets."""
 
+import numpy as np
 import pytest
 from test_replay import lattice_dataset
 
-from analysis.replay_oracle import first_at, greedy_oracle, map_iou
+from analysis.replay_oracle import (
+    blind_search,
+    farthest_point_order,
+    first_at,
+    greedy_oracle,
+    map_iou,
+    stiff_clusters,
+    touches_every_cluster,
+)
 from systems.estimation.replay import RecordedWorld, ground_truth, replay
 
 
@@ -40,3 +49,45 @@ def test_the_oracle_says_what_it_cannot_do(lattice):
         greedy_oracle(lattice, 1, gp="log_ml", grid_n=40)
     with pytest.raises(ValueError, match="usable probes are left after the design"):
         greedy_oracle(lattice, 10_000, grid_n=40)
+
+
+def test_touching_every_cluster_counts_the_order_after_the_design():
+    clusters = [np.array([1, 2]), np.array([5]), np.array([8, 9])]
+    assert touches_every_cluster([3, 9, 4, 5], design=[0, 2], clusters=clusters) == 4
+    assert touches_every_cluster([3], design=[1, 5, 8], clusters=clusters) == 0
+    assert touches_every_cluster([3, 4], design=[1], clusters=clusters) is None
+
+
+def test_the_farthest_point_order_fills_the_gaps_first():
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]])
+    order = farthest_point_order(xy, start=[0])
+    assert order[0] == 4  # the far end, then the middle
+    assert order[1] == 2
+    assert sorted(order) == [1, 2, 3, 4]
+
+
+def test_the_blind_search_must_find_the_one_blob():
+    # Probes 4 mm apart: the blob's flanks fall below the threshold within
+    # one spacing, so no probe outside the cluster reveals it.
+    sparse = lattice_dataset(spacing_mm=4.0, n=9)
+    truth = ground_truth(sparse, grid_n=40)
+    world = RecordedWorld(sparse)
+    (blob,) = stiff_clusters(world, truth.threshold)
+    assert np.sum(world.stiffness > truth.threshold) == len(blob) > 1
+    found = blind_search(sparse, grid_n=40, n_orders=20)
+    assert found["clusters"] == [len(blob)]
+    # Without the blob's probes the map has no stiff region to match.
+    assert found["without"][0] < 0.2 < found["ceiling"]
+    n_rest = len(world.records) - 19
+    assert 0 <= found["farthest"] <= n_rest
+    assert found["uniform"].shape == (20,) and np.all(found["uniform"] <= n_rest)
+    again = blind_search(sparse, grid_n=40, n_orders=20)
+    np.testing.assert_array_equal(found["uniform"], again["uniform"])  # seeded
+
+
+def test_on_dense_probes_a_clusters_neighbours_map_it(lattice):
+    # 2 mm apart, the probes beside the blob read its flank: the map without
+    # the blob's own probes still finds most of it (a strategy may follow
+    # them, so the blind search's count is not a bound for every set).
+    found = blind_search(lattice, grid_n=40, n_orders=5)
+    assert found["without"][0] > 0.8 * found["ceiling"]
