@@ -175,7 +175,8 @@ def blind_search(dataset, gp="log", grid_n=100, n_orders=200, seed=0, target=0.8
     clusters = stiff_clusters(world, truth.threshold)
     every = np.arange(len(world.records))
     without = [map_iou(world, np.setdiff1d(every, c), truth, output) for c in clusters]
-    needed = [c for c, iou in zip(clusters, without, strict=True) if iou < target]
+    must = [iou < target for iou in without]
+    needed = [c for c, m in zip(clusters, must, strict=True) if m]
     rest = np.setdiff1d(every, design)
     rng = np.random.default_rng(seed)
     uniform = [
@@ -184,7 +185,7 @@ def blind_search(dataset, gp="log", grid_n=100, n_orders=200, seed=0, target=0.8
     return {
         "clusters": [len(c) for c in clusters],
         "without": without,
-        "needed": [iou < target for iou in without],
+        "needed": must,
         "ceiling": map_iou(world, every, truth, output),
         "farthest": touches_every_cluster(farthest_point_order(world.xy, design), design, needed),
         "uniform": np.array(uniform, dtype=float),

@@ -29,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from diagrams.sweep.report import label_strategies
-from diagrams.sweep.results import read_results
+from diagrams.sweep.results import read_parts
 
 
 @functools.cache
@@ -156,20 +156,24 @@ def main(argv=None):
     known = read_known(args.known)
     rows, tasks = [], []
     n = args.initial + args.at
-    for results in args.results:
-        root = os.path.dirname(os.path.abspath(results))
-        for r in label_strategies(read_results(results)):
-            if r["kind"] != "scenario" or r["status"] != "ok":
-                continue
-            rows.append(r)
-            if r["task_id"] not in known:
-                log = os.path.join(root, r["out_dir"], "probes.csv")
-                if not os.path.exists(log):
-                    parser.error(
-                        f"{r['task_id']}: no probe log at {log} and no --known row: give "
-                        "the per-run file of the run that registered it"
-                    )
-                tasks.append((r["task_id"], r["target"], int(r["seed"]), log, n))
+    try:
+        joined = read_parts(args.results)
+    except ValueError as err:
+        parser.error(str(err))
+    labelled = label_strategies([r for _, r in joined])
+    for (results, _), r in zip(joined, labelled, strict=True):
+        if r["kind"] != "scenario" or r["status"] != "ok":
+            continue
+        rows.append(r)
+        if r["task_id"] not in known:
+            root = os.path.dirname(os.path.abspath(results))
+            log = os.path.join(root, r["out_dir"], "probes.csv")
+            if not os.path.exists(log):
+                parser.error(
+                    f"{r['task_id']}: no probe log at {log} and no --known row: give "
+                    "the per-run file of the run that registered it"
+                )
+            tasks.append((r["task_id"], r["target"], int(r["seed"]), log, n))
     if not rows:
         parser.error(f"{', '.join(args.results)} hold no finished simulated run")
     with ProcessPoolExecutor(args.workers) as pool:

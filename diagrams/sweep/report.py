@@ -29,7 +29,7 @@ import sys
 
 import numpy as np
 
-from diagrams.sweep.results import read_results
+from diagrams.sweep.results import read_parts
 from systems.estimation.constants import default_gp_model
 from systems.estimation.statistics import curve_band, format_interval, mean_interval
 
@@ -190,16 +190,10 @@ def main(argv=None):
             parser.error(f"no results file at {path}")
     if len(args.results) > 1 and not args.out:
         parser.error(f"{len(args.results)} results files are joined: say where with --out")
-    seen, rows = {}, []
-    for path in args.results:
-        for row in read_results(path):
-            if row["task_id"] in seen:
-                parser.error(
-                    f"task {row['task_id']} is in both {seen[row['task_id']]} and {path}: "
-                    "join the parts of one sweep, each task in one of them"
-                )
-            seen[row["task_id"]] = path
-            rows.append(row)
+    try:
+        rows = [row for _, row in read_parts(args.results)]
+    except ValueError as err:
+        parser.error(str(err))
     rows = label_strategies(rows)
     source = " + ".join(args.results)
     if not rows:

@@ -105,3 +105,23 @@ def _read_rows(path):
 def read_results(path):
     """The rows of a results file as dicts of strings, the last row per task id."""
     return list(_read_rows(path)[1].values())
+
+
+def read_parts(paths):
+    """[(path, row)] of the results files of one sweep's parts, joined.
+
+    Raises:
+        ValueError: for a task found in two of them (the parts of one sweep
+            hold each task once).
+    """
+    seen, joined = {}, []
+    for path in paths:
+        for row in read_results(path):
+            if row["task_id"] in seen:
+                raise ValueError(
+                    f"task {row['task_id']} is in both {seen[row['task_id']]} and {path}: "
+                    "join the parts of one sweep, each task in one of them"
+                )
+            seen[row["task_id"]] = path
+            joined.append((path, row))
+    return joined
