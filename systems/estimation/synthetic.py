@@ -230,3 +230,131 @@ def artery_stiffness(
     t = np.clip((p - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
     d = np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
     return base * (1.0 + (contrast - 1.0) * np.exp(-0.5 * (d / width) ** 2))
+
+
+def recorded_like_set(seed, n_probes=None, name=None):
+    """A probing set laid out as the recorded ones, with small stiff features.
+
+    For choosing a strategy's parameters somewhere else than on the recorded
+    sets they are reported on. What it imitates of ``../shared/data``'s
+    sets (``pig_liver_20150826_region1``, ``whole_region_model_v2``): a
+    jittered grid of 150 to 250 probes over a 40 to 60 mm region, a
+    baseline of 60 to 300 N/m varying smoothly by about 15 %, each probe's
+    slope scattered by 15 % (tissue and fit), and stiff features that are
+    what the strategies must find: one to five round ones of 1.5 to 4 mm
+    (standard deviation of their Gaussian profile, in log stiffness) and 2.5
+    to 8 times the baseline at their centre, and in a third of the sets an
+    artery-like ridge of 20 to 40 mm across the region. The draws are
+    kept where the stiff region (above twice the probes' median) holds 3 to
+    25 % of the probes, as the recorded sets' 5 to 15 %.
+
+    Each probe presses 10 steps of 0.3 mm straight down (+z is the outward
+    normal) with force ``c * depth`` plus 0.02 N of noise, so its line-fit
+    slope is its stiffness.
+
+    Args:
+        seed: Seed of every draw (a set is a pure function of it).
+        n_probes: Probes of the grid (default: drawn from 150 to 250).
+        name: The set's name (default ``synthetic_<seed>``).
+
+    Returns:
+        (``ProbingDataset``, features): the set, and a dict of what was
+        drawn (``baseline_N_per_m``, ``blobs`` as (x, y, sigma, contrast) in
+        m, ``ridge`` as (x0, y0, x1, y1, sigma, contrast) or None).
+    """
+    from systems.estimation.probing_data import ProbingDataset
+    from systems.estimation.stiffness import fit_probe_stiffness
+
+    rng = np.random.default_rng(seed)
+    width, height = rng.uniform(40e-3, 60e-3, size=2)
+    n = int(rng.integers(150, 251)) if n_probes is None else int(n_probes)
+    nx = max(2, round(np.sqrt(n * width / height)))
+    ny = max(2, round(n / nx))
+    xs = (np.arange(nx) + 0.5) * width / nx
+    ys = (np.arange(ny) + 0.5) * height / ny
+    xy = np.array([(x, y) for y in ys for x in xs])
+    xy = xy + rng.uniform(-0.25, 0.25, size=xy.shape) * (width / nx, height / ny)
+    baseline = float(np.exp(rng.uniform(np.log(60.0), np.log(300.0))))
+    # The baseline's smooth variation: three plane waves of 20-60 mm.
+    waves = []
+    for _ in range(3):
+        k = rng.normal(size=2)
+        waves.append(
+            (
+                2 * np.pi * k / np.linalg.norm(k) / rng.uniform(20e-3, 60e-3),
+                rng.uniform(0, 2 * np.pi),
+            )
+        )
+    smooth = sum(np.cos(xy @ k + phase) for k, phase in waves) * 0.15 / np.sqrt(1.5)
+    for _ in range(100):
+        blobs = [
+            (
+                rng.uniform(0.05, 0.95) * width,
+                rng.uniform(0.05, 0.95) * height,
+                rng.uniform(1.5e-3, 4e-3),
+                rng.uniform(2.5, 8.0),
+            )
+            for _ in range(int(rng.integers(1, 6)))
+        ]
+        ridge = None
+        if rng.uniform() < 1 / 3:
+            a = np.array([rng.uniform(0, width), rng.uniform(0, height)])
+            turn = rng.uniform(0, 2 * np.pi)
+            b = a + rng.uniform(20e-3, 40e-3) * np.array([np.cos(turn), np.sin(turn)])
+            ridge = (*a, *b, rng.uniform(1.5e-3, 3e-3), rng.uniform(2.5, 6.0))
+        log_c = smooth + _features_log_contrast(xy, blobs, ridge)
+        log_c = log_c + rng.normal(scale=0.15, size=len(xy))
+        c = baseline * np.exp(log_c)
+        stiff = np.mean(c > 2 * np.median(c))
+        if 0.03 <= stiff <= 0.25:
+            break
+    else:
+        raise RuntimeError(f"recorded_like_set({seed}): no draw with a 3-25 % stiff region")
+    depths = PAPER_DEPTHS
+    normal = np.array([0.0, 0.0, 1.0])
+    records, fits = [], {}
+    for i, (p, ci) in enumerate(zip(xy, c, strict=True)):
+        contact = np.array([p[0], p[1], 0.0])
+        positions = contact - depths[:, None] * normal
+        forces = (ci * depths)[:, None] * normal + rng.normal(scale=0.02, size=(len(depths), 3))
+        record = ProbeRecord(
+            probe_id=i,
+            status="ok",
+            target=contact,
+            contact_point=contact,
+            normal=normal,
+            positions=positions,
+            forces=forces,
+            times=np.arange(len(depths), dtype=float),
+            probe_radius=4e-3,
+        )
+        records.append(record)
+        fits[i] = fit_probe_stiffness(positions, forces, contact, normal)
+    features = {"baseline_N_per_m": baseline, "blobs": blobs, "ridge": ridge}
+    dataset = ProbingDataset(
+        name=name or f"synthetic_{seed}",
+        source=f"systems.estimation.synthetic.recorded_like_set({seed})",
+        records=records,
+        accounts=[],
+        fits=fits,
+        probe_radius_m=4e-3,
+        depth_step_m=float(depths[1] - depths[0]),
+        completion_time_s={},
+        deformed_points_mixed=0,
+    )
+    return dataset, features
+
+
+def _features_log_contrast(xy, blobs, ridge):
+    """The stiff features' log stiffness over the baseline at (k, 2) points."""
+    out = np.zeros(len(xy))
+    for x, y, sigma, contrast in blobs:
+        d2 = np.sum((xy - (x, y)) ** 2, axis=1)
+        out = np.maximum(out, np.log(contrast) * np.exp(-0.5 * d2 / sigma**2))
+    if ridge is not None:
+        x0, y0, x1, y1, sigma, contrast = ridge
+        a, b = np.array([x0, y0]), np.array([x1, y1])
+        t = np.clip((xy - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        d = np.linalg.norm(xy - (a + t[:, None] * (b - a)), axis=1)
+        out = np.maximum(out, np.log(contrast) * np.exp(-0.5 * (d / sigma) ** 2))
+    return out
