@@ -113,6 +113,20 @@ def summary(results, sources, betas, budget):
     return rows
 
 
+def paired_difference(results, sources, beta, reference, budget):
+    """(mean, low, high) over ``sources`` of the censored probes to the target
+    at ``beta`` less those at ``reference`` (negative: ``beta`` is faster),
+    with its 95 % Student-t interval."""
+    from systems.estimation.statistics import mean_interval
+
+    def censored(c):
+        return budget + 1 if c is None else c
+
+    return mean_interval(
+        [censored(results[s][beta]) - censored(results[s][reference]) for s in sources]
+    )
+
+
 def choose_beta(rows):
     """The beta of the lowest censored mean (the smaller beta on a tie)."""
     return min(rows, key=lambda beta: (rows[beta][3], beta))
@@ -149,6 +163,12 @@ def main(argv=None):
     parser.add_argument("--betas", nargs="+", type=float, default=list(BETAS))
     parser.add_argument("--probes", type=int, default=60)
     parser.add_argument("--target", type=float, default=0.8)
+    parser.add_argument(
+        "--reference",
+        type=float,
+        default=9.0,
+        help="the beta the choice is compared with, paired (9: Gotovos et al.'s)",
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
         "--recorded", nargs="*", default=list(RECORDED), help="the held-out recorded sets"
@@ -161,7 +181,7 @@ def main(argv=None):
     if set(tune) & set(check):
         parser.error("the tuning and the checking seeds overlap: the check would be in-sample")
     recorded = [("recorded", name) for name in args.recorded]
-    betas = sorted(set(args.betas))
+    betas = sorted(set(args.betas) | {args.reference})
     if not all(b > 0 for b in betas):
         parser.error(f"every beta must be positive, not {betas}")
     started = time.perf_counter()
@@ -202,6 +222,12 @@ def main(argv=None):
             + " |"
         )
     lines += ["", f"Chosen: beta = {chosen:g}."]
+    for title, sources in (("tuning", tune), ("check, held out", check)):
+        m, lo, hi = paired_difference(results, sources, chosen, args.reference, args.probes)
+        lines.append(
+            f"Against beta = {args.reference:g}, paired over the {title} sets: {m:+.1f} "
+            f"[{lo:+.1f}, {hi:+.1f}] probes (censored; 95 % interval)."
+        )
     text = "\n".join(lines) + "\n"
     print(text)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)

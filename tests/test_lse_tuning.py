@@ -84,3 +84,10 @@ def test_tuning_writes_its_table_and_chooses_a_beta_it_ran(tmp_path):
     text = out.read_text()
     assert f"Chosen: beta = {chosen:g}." in text
     assert "Tuning: synthetic sets 0-1" in text and "held out: synthetic sets 100-100" in text
+
+
+def test_the_paired_difference_counts_misses_at_the_budget_plus_one():
+    results = {("s", 0): {2.0: 10, 9.0: None}, ("s", 1): {2.0: 30, 9.0: 20}}
+    m, lo, hi = lse_tuning.paired_difference(results, [("s", 0), ("s", 1)], 2.0, 9.0, budget=60)
+    assert m == pytest.approx(((10 - 61) + (30 - 20)) / 2)
+    assert lo < m < hi

@@ -237,14 +237,20 @@ class LevelSetEstimation(ProbingStrategy):
         contrast: h as a multiple of the baseline (default 2: a feature at
             least twice as stiff as its surroundings).
         threshold_N_per_m: h in N/m; overrides ``contrast``.
-        beta: Confidence parameter, sqrt(beta) standard deviations (9:
-            Gotovos et al.'s sqrt(beta) = 3).
+        beta: Confidence parameter, sqrt(beta) standard deviations. 1.5
+            (sqrt(beta) = 1.22), chosen by ``analysis.lse_tuning`` on
+            synthetic recorded-like sets with small stiff blobs, away from
+            the sets the strategy statistics report on
+            (``analysis/strategies/lse_tuning.md``: on a held-out draw of
+            such sets 3.9 [1.4, 6.5] probes fewer to a stiff-region IoU of
+            0.8 than Gotovos et al.'s sqrt(beta) = 3, beta = 9, which
+            spends probes on unprobed soft tissue).
         accuracy: eps as a fraction of h (the classification's tolerance).
     """
 
     name = "lse"
 
-    def __init__(self, contrast=2.0, threshold_N_per_m=None, beta=9.0, accuracy=0.05):
+    def __init__(self, contrast=2.0, threshold_N_per_m=None, beta=1.5, accuracy=0.05):
         if threshold_N_per_m is None and not contrast > 0:
             raise ValueError(f"contrast {contrast} must be positive")
         if threshold_N_per_m is not None and not threshold_N_per_m > 0:
