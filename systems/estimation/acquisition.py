@@ -338,8 +338,9 @@ class JointStrategy(ProbingStrategy):
         pose_fraction: The share of the probes for the registration, in [0, 1]
             (0.25: in ``analysis.joint_tradeoff`` a quarter lowered the
             registration error as much as half did, at less cost to the map;
-            in the strategy sweep half cost the multimodal scenario's map
-            0.11 of IoU at 60 probes against the level set's).
+            in an earlier strategy sweep, before lse ran on log stiffness,
+            half cost the multimodal scenario's map 0.11 of IoU at 60
+            probes against the level set's).
         max_pose_candidates: The pose's gain, smooth over the organ, is
             evaluated on at most this many candidates (every k-th of the
             pool; each is a ray cast on the CAD model).
