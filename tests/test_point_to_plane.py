@@ -514,12 +514,14 @@ def test_a_touch_bias_that_follows_the_stiffness_is_estimated_with_the_pose(phan
     assert "touch bias" not in registration_note(plain)
 
 
-def _blob_touches(phantom, bias, draws, limits=None, noise_m=1e-4):
+def _blob_touches(phantom, bias, draws, limits=None, noise_m=1e-4, drop=False, full=False):
     """80 touches on the phantom at the paper's pose over a 9 mm stiff blob
     (six times the soft tissue), each moved along its normal by ``bias(point
     R, over the blob)`` and by ``noise_m`` of noise (0.1 mm); registered from
     the true pose with the noise stated, ``draws`` times: [(RMS error,
-    uncertainty)]."""
+    uncertainty)], or with ``full`` [(RMS error, result, ids of the touches
+    over the blob)]. ``drop``: ``register``'s drop_stiff_on_disagreement (off:
+    the test's own verdict on every touch is what is looked at)."""
     center = np.array([0.006, 0.004, 0.0])
     field = _stiff_blob(PAPER_X_CR, center, radius=9e-3)
     targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 80, 0)
@@ -544,8 +546,13 @@ def _blob_touches(phantom, bias, draws, limits=None, noise_m=1e-4):
             initial_guesses=[PAPER_X_CR],
             noise_m=noise_m,
             limits=limits or TrustLimits(bootstrap_draws=0),
+            drop_stiff_on_disagreement=drop,
         )
-        out.append((registration_rms(result.transform, PAPER_X_CR, pts), result.uncertainty))
+        rms = registration_rms(result.transform, PAPER_X_CR, pts)
+        if full:
+            out.append((rms, result, {r.probe_id for r, s in zip(records, over) if s}))
+        else:
+            out.append((rms, result.uncertainty))
     return out
 
 
@@ -587,6 +594,36 @@ def test_a_touch_bias_the_model_cannot_follow_is_found_and_counted_in_the_bound(
             assert u.linear_rms_bound_m >= u.stiff_shift_m
         assert u.summary()["stiff_disagreement_mm"] == pytest.approx(u.stiff_disagreement_m * 1e3)
     assert rejected >= 8
+
+
+def test_a_rejected_touch_bias_model_leaves_the_stiff_touches_out(phantom):
+    """The tilted bias over the blob (0.3 to 1.7 mm deep, no function of the
+    stiffness): where the test rejects the model, ``register`` reports the
+    pose without the stiff touches (the consistent fit), each of them left
+    out with the reason. Its error is the soft touches' and its bound covers
+    it; the fit of every touch is pulled by the tilt."""
+
+    def tilted(p, over):
+        return (-0.7e-3 + 1.0e-3 * np.clip(p[0] / 9e-3, -1.0, 1.0)) * over
+
+    kept = _blob_touches(phantom, tilted, 12, full=True)
+    dropped = _blob_touches(phantom, tilted, 12, drop=True, full=True)
+    errors = []
+    for (rms_all, all_, over), (rms_soft, soft, _) in zip(kept, dropped, strict=True):
+        u = all_.uncertainty
+        if not u.stiff_disagreement_m > u.stiff_disagreement_limit_m:
+            np.testing.assert_allclose(soft.transform, all_.transform)
+            continue
+        left_out = {i for i, why in soft.rejected if why.startswith("over stiff tissue")}
+        assert left_out and left_out <= over, "only touches over the blob are left out"
+        assert not left_out & {s.probe_ids[0] for s in soft.sets}
+        assert rms_soft <= soft.uncertainty.rms_bound_m
+        errors.append((rms_all, rms_soft))
+    # Measured: 11 of 12 draws rejected; mean error 0.094 mm with every
+    # touch, 0.084 mm without the stiff ones (fewer touches, no tilt).
+    assert len(errors) >= 8
+    rms_all, rms_soft = np.mean(errors, axis=0)
+    assert rms_soft < rms_all, (rms_soft, rms_all)
 
 
 def test_a_rejecting_touch_bias_test_adds_the_reported_poses_distance(phantom, monkeypatch):

@@ -571,6 +571,7 @@ def register(
     max_misalignment_m=DEFAULT_MAX_MISALIGNMENT_M,
     cad_error=None,
     estimate=DEFAULT_POSE_ESTIMATE,
+    drop_stiff_on_disagreement=True,
 ):
     """Register probed points to a CAD surface, with the pose's uncertainty.
 
@@ -610,6 +611,13 @@ def register(
             mean, the pose of least expected registration error
             (``point_to_plane.minima_mean``); "mode": the best-fitting one
             (default ``DEFAULT_POSE_ESTIMATE``).
+        drop_stiff_on_disagreement: When the touch-bias model's test
+            rejects it (``PoseUncertainty.stiff_disagreement_m`` above its
+            limit: the touches over stiff tissue pull the pose further from
+            the rest's fit than their noise allows), the robust method
+            leaves the stiff touches out (in ``rejected``, with the reason)
+            and reports the rest's pose and uncertainty; False: the pose of
+            every touch, its bounds widened by the disagreement.
 
     Returns:
         RegistrationResult with ``uncertainty`` set.
@@ -701,6 +709,78 @@ def register(
                 "the organ's pose (initial_guess), or a wider bound (max_misalignment_deg, "
                 "max_misalignment_m)"
             )
+    common = dict(
+        noise_m=noise_m,
+        limits=limits,
+        unobservable_ratio=unobservable_ratio,
+        touch_bias_prior_m=touch_bias_prior_m,
+        cad_error=cad_error,
+        estimate=estimate,
+    )
+    result = _robust_result(surface, records, touches, fit, rejected, **common)
+    u = result.uncertainty
+    if not (drop_stiff_on_disagreement and u.stiff_disagreement_m > u.stiff_disagreement_limit_m):
+        return result
+    # The specification test rejected the touch-bias model over the stiff
+    # tissue (point_to_plane._stiff_disagreement: a buried inclusion reads
+    # its touches deep). The fit on every touch is then not consistent and
+    # the one without the stiff touches is (Hausman 1978: report the
+    # consistent estimator when the test rejects), so those touches are left
+    # out of the pose, with the reason, and the rest registered again from
+    # where the first fit put them.
+    log_k = np.log([t.stiffness for t in touches])
+    stiff = {
+        t.probe_id
+        for t, zi in zip(touches, log_k - np.median(log_k), strict=True)
+        if zi > STIFF_TOUCH_Z
+    }
+    why = (
+        f"over stiff tissue (stiffness above e times the median): the touches there pulled "
+        f"the pose {u.stiff_disagreement_m * 1e3:.2f} mm from where the rest put it, beyond "
+        f"the {u.stiff_disagreement_limit_m * 1e3:.2f} mm their noise allows (a touch bias "
+        "that does not follow its model, as over a buried inclusion)"
+    )
+    soft = [t for t in touches if t.probe_id not in stiff]
+    if len(soft) < 6:
+        return result
+    rejected = [r for r in rejected if r[0] not in stiff] + [(i, why) for i in sorted(stiff)]
+    refit = p2p.register_touches(
+        surface,
+        soft,
+        [result.transform],
+        bias_prior_m=touch_bias_prior_m,
+        bound=bound,
+        cad_error=cad_error,
+        noise_m=noise_m,
+    )
+    if not refit["admissible"]:
+        return result
+    return _robust_result(surface, records, soft, refit, rejected, **common)
+
+
+# Touches stiffer than e^STIFF_TOUCH_Z times the median are the stiff ones of
+# the touch-bias model's test (point_to_plane._stiff_disagreement).
+STIFF_TOUCH_Z = 1.0
+
+
+def _robust_result(
+    surface,
+    records,
+    touches,
+    fit,
+    rejected,
+    noise_m,
+    limits,
+    unobservable_ratio,
+    touch_bias_prior_m,
+    cad_error,
+    estimate,
+):
+    """The robust method's RegistrationResult from ``register_touches``' fit."""
+    from systems.estimation import point_to_plane as p2p
+
+    rejected = list(rejected)
+    A = np.array([t.point for t in touches])
     T = fit["transform"]
     inliers = fit["inliers"]
     kept = [t for t, ok in zip(touches, inliers, strict=True) if ok]
