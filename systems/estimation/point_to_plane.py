@@ -916,6 +916,11 @@ def _information(J, sigma, covariance=None, bias_prior_m=None):
     return information, Jw
 
 
+# The touch-bias model's test leaves out the touches stiffer than e^STIFF_TOUCH_Z
+# times the median (``touch_bias_regressor`` above this).
+STIFF_TOUCH_Z = 1.0
+
+
 def _stiff_disagreement(
     surface, A, T, J, z, beta, bias_prior_m, sigma, covariance, points, d, limits, dof
 ):
@@ -959,7 +964,7 @@ def _stiff_disagreement(
     nan = (float("nan"), float("nan"), None)
     if z is None:
         return nan
-    stiff = np.asarray(z, dtype=float) > 1.0
+    stiff = np.asarray(z, dtype=float) > STIFF_TOUCH_Z
     soft = ~stiff
     if stiff.sum() < _MIN_STIFF_TOUCHES or soft.sum() < _MIN_SOFT_TOUCHES:
         return nan

@@ -728,12 +728,8 @@ def register(
     # consistent estimator when the test rejects), so those touches are left
     # out of the pose, with the reason, and the rest registered again from
     # where the first fit put them.
-    log_k = np.log([t.stiffness for t in touches])
-    stiff = {
-        t.probe_id
-        for t, zi in zip(touches, log_k - np.median(log_k), strict=True)
-        if zi > STIFF_TOUCH_Z
-    }
+    z = p2p.touch_bias_regressor(touches)
+    stiff = {t.probe_id for t, zi in zip(touches, z, strict=True) if zi > p2p.STIFF_TOUCH_Z}
     why = (
         f"over stiff tissue (stiffness above e times the median): the touches there pulled "
         f"the pose {u.stiff_disagreement_m * 1e3:.2f} mm from where the rest put it, beyond "
@@ -756,11 +752,6 @@ def register(
     if not refit["admissible"]:
         return result
     return _robust_result(surface, records, soft, refit, rejected, **common)
-
-
-# Touches stiffer than e^STIFF_TOUCH_Z times the median are the stiff ones of
-# the touch-bias model's test (point_to_plane._stiff_disagreement).
-STIFF_TOUCH_Z = 1.0
 
 
 def _robust_result(
