@@ -550,7 +550,8 @@ def _blob_touches(phantom, bias, draws, limits=None, noise_m=1e-4, drop=False, f
         )
         rms = registration_rms(result.transform, PAPER_X_CR, pts)
         if full:
-            out.append((rms, result, {r.probe_id for r, s in zip(records, over, strict=True) if s}))
+            blob = {r.probe_id for r, s in zip(records, over, strict=True) if s}
+            out.append((rms, result, blob))
         else:
             out.append((rms, result.uncertainty))
     return out
