@@ -44,3 +44,14 @@ def test_a_systematic_error_linear_in_log_stiffness_moves_the_fit_only_without_t
     plain, with_bias = pose_shift(phantom, PAPER_X_CR, A, -0.5e-3 / np.log(6.0) * z, z)
     assert plain > 0.05
     assert with_bias < 0.01
+
+
+def test_the_drop_summary_counts_what_it_says():
+    from analysis.touch_bias_drop import summary
+
+    runs = [(0.5, 0.5, True, 0.8), (1.2, 0.4, True, 1.0), (2.0, 1.0, False, 3.0)]
+    s = summary(runs)
+    assert s["runs"] == 3 and s["median_mm"] == 1.2 and s["max_mm"] == 2.0
+    assert s["ratio_median"] == 2.0
+    assert s["trusted"] == 2 and s["trusted_above"] == 1
+    assert s["covered"] == 2
