@@ -30,12 +30,13 @@ Writes the table to ``--out`` (markdown), with the commit and the command.
 
 import argparse
 import os
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+from analysis.provenance import short_commit
 
 RECORDED = ("whole_region_model_v2", "pig_liver_20150826_region1")
 BETAS = (1.0, 1.5, 2.0, 3.0, 3.84, 6.0, 9.0, 16.0)
@@ -132,15 +133,6 @@ def choose_beta(rows):
     return min(rows, key=lambda beta: (rows[beta][3], beta))
 
 
-def _commit():
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def _table(title, rows, chosen, target):
     lines = [
         f"**{title}**",
@@ -194,7 +186,7 @@ def main(argv=None):
         argv if argv is not None else sys.argv[1:]
     )
     lines = [
-        f"Made at {_commit()} by `{command.strip()}` ({elapsed:.0f} s on {args.workers} "
+        f"Made at {short_commit()} by `{command.strip()}` ({elapsed:.0f} s on {args.workers} "
         "workers). Level-set estimation on its default GP, each set replayed with its "
         f"19-probe design and {args.probes} strategy probes; a set that never reached "
         f"IoU {args.target:g} counts {args.probes + 1} in the censored mean. beta is chosen "

@@ -20,9 +20,10 @@ import argparse
 import glob
 import os
 import re
-import subprocess
 
 import numpy as np
+
+from analysis.provenance import short_commit
 
 SETTINGS = (("without the drop", False), ("with the drop", True))
 
@@ -77,15 +78,6 @@ def summary(runs, limit_mm=1.0):
     }
 
 
-def _commit():
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", required=True, help="a benchmark run's session logs")
@@ -98,9 +90,9 @@ def main(argv=None):
     if not paths:
         parser.error(f"no session log matches {pattern}")
     lines = [
-        f"At {_commit()}: `python -m analysis.touch_bias_drop --logs DIR --organ {args.organ} "
-        f"--noise {args.noise}` on {len(paths)} session logs (each registered again from the "
-        "paper's guess, against the seed's true pose).",
+        f"At {short_commit()}: `python -m analysis.touch_bias_drop --logs DIR --organ "
+        f"{args.organ} --noise {args.noise}` on {len(paths)} session logs (each registered "
+        "again from the paper's guess, against the seed's true pose).",
         "",
         "| seed | "
         + " | ".join(f"{name}: RMS mm, RMS/floor, trusted, 90 % bound mm" for name, _ in SETTINGS)
