@@ -52,9 +52,14 @@ def probes_to_target(result, target):
     return None if reached is None else reached - 1
 
 
+def _censored(count, budget):
+    """A probe count, None (never reached) counted as ``budget + 1``."""
+    return budget + 1 if count is None else count
+
+
 def censored_mean(counts, budget):
     """The mean of ``counts`` with each None (never reached) counted as ``budget + 1``."""
-    return float(np.mean([budget + 1 if c is None else c for c in counts]))
+    return float(np.mean([_censored(c, budget) for c in counts]))
 
 
 def _dataset(source):
@@ -120,11 +125,11 @@ def paired_difference(results, sources, beta, reference, budget):
     with its 95 % Student-t interval."""
     from systems.estimation.statistics import mean_interval
 
-    def censored(c):
-        return budget + 1 if c is None else c
-
     return mean_interval(
-        [censored(results[s][beta]) - censored(results[s][reference]) for s in sources]
+        [
+            _censored(results[s][beta], budget) - _censored(results[s][reference], budget)
+            for s in sources
+        ]
     )
 
 

@@ -728,8 +728,8 @@ def register(
     # consistent estimator when the test rejects), so those touches are left
     # out of the pose, with the reason, and the rest registered again from
     # where the first fit put them.
-    z = p2p.touch_bias_regressor(touches)
-    stiff = {t.probe_id for t, zi in zip(touches, z, strict=True) if zi > p2p.STIFF_TOUCH_Z}
+    # The test's own regressor (set whenever the test ran).
+    stiff = {t.probe_id for t, zi in zip(touches, fit["z"], strict=True) if zi > p2p.STIFF_TOUCH_Z}
     why = (
         f"over stiff tissue (stiffness above e times the median): the touches there pulled "
         f"the pose {u.stiff_disagreement_m * 1e3:.2f} mm from where the rest put it, beyond "

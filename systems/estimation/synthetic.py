@@ -225,11 +225,15 @@ def artery_stiffness(
     Returns:
         (k,) stiffness, N/m.
     """
-    p = np.atleast_2d(points_C)[:, :2]
-    a, b = np.asarray(start, float), np.asarray(end, float)
-    t = np.clip((p - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
-    d = np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+    d = _segment_distance(np.atleast_2d(points_C)[:, :2], start, end)
     return base * (1.0 + (contrast - 1.0) * np.exp(-0.5 * (d / width) ** 2))
+
+
+def _segment_distance(xy, start, end):
+    """Distance of (k, 2) points from the segment start-end (x, y), m."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    t = np.clip((xy - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return np.linalg.norm(xy - (a + t[:, None] * (b - a)), axis=1)
 
 
 def recorded_like_set(seed, n_probes=None, name=None):
@@ -353,8 +357,6 @@ def _features_log_contrast(xy, blobs, ridge):
         out = np.maximum(out, np.log(contrast) * np.exp(-0.5 * d2 / sigma**2))
     if ridge is not None:
         x0, y0, x1, y1, sigma, contrast = ridge
-        a, b = np.array([x0, y0]), np.array([x1, y1])
-        t = np.clip((xy - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
-        d = np.linalg.norm(xy - (a + t[:, None] * (b - a)), axis=1)
+        d = _segment_distance(xy, (x0, y0), (x1, y1))
         out = np.maximum(out, np.log(contrast) * np.exp(-0.5 * (d / sigma) ** 2))
     return out
