@@ -5,4 +5,5 @@ cd "$(dirname "$0")"
 scripts/ensure-venv.sh
 scripts/ensure-chromium.sh
 .venv/bin/ruff check .
-.venv/bin/python -m pytest "$@"
+# On every core (pytest-xdist): the suite is most of CI's 30 minutes on one.
+.venv/bin/python -m pytest -n auto --dist worksteal "$@"

@@ -60,16 +60,26 @@ def make_slot(
     }
 
 
-# The bad-input suite's outcome per case (tests/test_bad_inputs.py), counted
-# at the end of the run.
-BAD_INPUT_OUTCOMES = pytest.StashKey[dict]()
+# The bad-input suite's outcome per case (tests/test_bad_inputs.py), each
+# test's ``user_properties`` entry of this name, counted at the end of the
+# run: from the reports, which reach the controlling process under
+# pytest-xdist too (the workers' own state does not).
+BAD_INPUT_OUTCOME = "bad_input_outcome"
+_bad_input_outcomes = {}
+
+
+def pytest_runtest_logreport(report):
+    if report.when != "call":
+        return
+    for key, value in report.user_properties:
+        if key == BAD_INPUT_OUTCOME:
+            _bad_input_outcomes[report.nodeid] = value
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    outcomes = config.stash.get(BAD_INPUT_OUTCOMES, None)
-    if not outcomes:
+    if not _bad_input_outcomes:
         return
-    values = list(outcomes.values())
+    values = list(_bad_input_outcomes.values())
     count = {k: values.count(k) for k in ("clear", "traceback", "silent", "unclear", "destroyed")}
     terminalreporter.write_line(
         f"bad inputs: {len(values)} cases, {count['clear']} clear errors, "

@@ -621,14 +621,14 @@ def kit(tmp_path_factory):
 
 
 @pytest.fixture
-def outcomes(request):
-    return request.config.stash.setdefault(_stash_key(), {})
-
-
-def _stash_key():
+def outcome_of(request):
+    """Records the case's outcome for the run's count (conftest.py)."""
     import conftest
 
-    return conftest.BAD_INPUT_OUTCOMES
+    def record(outcome):
+        request.node.user_properties.append((conftest.BAD_INPUT_OUTCOME, outcome))
+
+    return record
 
 
 def _prepare(name, kit, tmp):
@@ -650,7 +650,7 @@ def _prepare(name, kit, tmp):
 
 @pytest.mark.parametrize("argv, status, message", CASES)
 def test_a_bad_input_is_a_clear_error(
-    kit, tmp_path, capsys, outcomes, request, argv, status, message
+    kit, tmp_path, capsys, outcome_of, request, argv, status, message
 ):
     name = request.node.callspec.id
     before = _prepare(name, kit, tmp_path)
@@ -663,7 +663,7 @@ def test_a_bad_input_is_a_clear_error(
         except SystemExit as exit_:  # argparse's usage errors
             code = exit_.code
     except Exception as err:  # noqa: BLE001 (what is measured here)
-        outcomes[name] = "traceback"
+        outcome_of("traceback")
         pytest.fail(f"{type(err).__name__} out of main: {err}")
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("palpate")]
@@ -678,5 +678,5 @@ def test_a_bad_input_is_a_clear_error(
     after = {p: p.read_bytes() for p in sorted((tmp_path / "done").rglob("*")) if p.is_file()}
     if outcome == "clear" and after != before:
         outcome = "destroyed"
-    outcomes[name] = outcome
+    outcome_of(outcome)
     assert outcome == "clear", f"{outcome}: exit {code}, stderr:\n{err}"
