@@ -138,6 +138,16 @@ class QuasistaticProber(LeafSystem):
     # interpolated linearly, m: a convex rise read through 0.1 mm knots
     # starts up to 0.05 mm early, through 10 um knots 5 um.
     _KNOT = 1e-5
+    # ... down to this depth under the free point (``_free_from``); deeper,
+    # each knot is _KNOT_GROWTH farther from the free point than the last.
+    # A contact law f = c d^p read through knots h apart errs by about
+    # p (p - 1) / 8 (h / d)^2 of itself: 0.25 % at h = 0.1 d and p = 2,
+    # where the sensor's 0.1 N noise is some 10 % of the force at the
+    # touch threshold. The 10 um knots all the way down had cost a contact
+    # query every 10 um of a press of 2-3 mm: on the shared liver at the
+    # paper's noise (a query 2.8 ms), 97 of a session's 152 s.
+    _FINE_DEPTH = 1e-4
+    _KNOT_GROWTH = 0.1
 
     def __init__(
         self,
@@ -341,27 +351,43 @@ class QuasistaticProber(LeafSystem):
         ``touch_fit_extra`` times the touch threshold, and the touch is the
         onset of the fit to all of the approach's samples
         (``systems.estimation.touch``). The true force between posed knots
-        ``_KNOT`` apart is interpolated linearly.
+        is interpolated linearly: ``_KNOT`` apart down to ``_FINE_DEPTH``
+        under ``u_out``, then each ``_KNOT_GROWTH`` deeper than the last.
 
         Args:
             u_out: From this distance out along n the ball is off the tissue
-                (``_free_from``): the force there is 0, not queried.
+                (``_free_from``): the force there is 0, not queried; the
+                knots' depths are counted from it.
 
         Returns:
             (the onset's distance out along n from the 0.5 N contact, m; the
             approach's sample count), or None when no touch was felt.
         """
         c = self._c
-        knots = {}
+        knots = {0: 0.0}
+        fine = int(round(self._FINE_DEPTH / self._KNOT))
+        growth = np.log1p(self._KNOT_GROWTH)
+
+        def depth(k):
+            # The k-th knot's depth under u_out (the free point), m.
+            if k <= fine:
+                return k * self._KNOT
+            return self._FINE_DEPTH * np.exp((k - fine) * growth)
 
         def true_force(u):
-            k = np.floor(u / self._KNOT)
-            a, b = k * self._KNOT, (k + 1) * self._KNOT
-            for key in (a, b):
+            d = u_out - u
+            if d <= 0:
+                return 0.0
+            if d < self._FINE_DEPTH:
+                k = int(d // self._KNOT)
+            else:
+                k = fine + int(np.log(d / self._FINE_DEPTH) // growth)
+            for key in (k, k + 1):
                 if key not in knots:
-                    knots[key] = f_n(key) if key < u_out else 0.0
-            w = (u - a) / self._KNOT
-            return (1 - w) * knots[a] + w * knots[b]
+                    knots[key] = f_n(u_out - depth(key))
+            a, b = depth(k), depth(k + 1)
+            w = (d - a) / (b - a)
+            return (1 - w) * knots[k] + w * knots[k + 1]
 
         u_start = u_touch + max(c.retreat_m, 3 * self._touch_step)
         u = u_start
@@ -371,7 +397,9 @@ class QuasistaticProber(LeafSystem):
             advance.append(u_start - u)
             forces.append(sample)
             window = (window + [sample])[-3:]
-            if len(window) == 3 and np.mean(window) > self._touch * touch_extra(c):
+            # The window's mean, as np.mean sums and divides (the same bits),
+            # without its cost on a sample of a hundred each probe.
+            if len(window) == 3 and sum(window) / 3 > self._touch * touch_extra(c):
                 return u_start - touch_onset(advance, forces, c.touch_onset_power), len(advance)
             u -= self._touch_step
         return None

@@ -9,6 +9,8 @@ from pydrake.common.value import Value
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from systems.estimation.pose import cross
+
 
 class ContactWrenchSensor(LeafSystem):
     """The wrench of the tissue on the tool, at the F/T sensor, in the tool frame.
@@ -69,13 +71,13 @@ def tool_contact_wrench(results, tool_geometries, tool_index, p_WT):
         F = info.F_Ac_W()
         f = sign * F.translational()
         p_WC = info.contact_surface().centroid()
-        torque += sign * F.rotational() + np.cross(p_WC - p_WT, f)
+        torque += sign * F.rotational() + cross(p_WC - p_WT, f)
         force += f
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
         sign = 1.0 if info.bodyB_index() == tool_index else -1.0
         f = sign * info.contact_force()
-        torque += np.cross(info.contact_point() - p_WT, f)
+        torque += cross(info.contact_point() - p_WT, f)
         force += f
     return torque, force
 

@@ -55,7 +55,7 @@ from systems.estimation.constants import (
 )
 from systems.estimation.errors import RegistrationError, check_wavelength_range
 from systems.estimation.metrics import registration_rms
-from systems.estimation.pose import _skew, rotation_angle, rotation_exp, transform_points
+from systems.estimation.pose import _skew, cross, rotation_angle, rotation_exp, transform_points
 from systems.estimation.probe_log import USABLE_STATUSES
 from systems.estimation.registration import (
     _first_nonfinite,
@@ -585,7 +585,7 @@ class TrustLimits:
 def pose_jacobian(Q, normals, center):
     """Point-to-plane Jacobian rows [(q - center) x n, n] of a small rotation
     about ``center`` and a translation, for points Q with normals n (frame C)."""
-    return np.hstack([np.cross(Q - center, normals), normals])
+    return np.hstack([cross(Q - center, normals), normals])
 
 
 def point_to_plane_residuals(surface, A, T):

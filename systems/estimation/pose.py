@@ -94,6 +94,18 @@ def _skew(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
+def cross(a, b):
+    """a x b of (3,) vectors or (n, 3) rows, as ``np.cross`` computes it (the
+    same products and differences, so the same bits) without its axis
+    handling, which was most of its cost on the registration's small
+    arrays (a tenth of a session's registration time)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def rotation_exp(w):
     """The rotation matrix of a rotation vector (axis times angle, rad): Rodrigues."""
     w = np.asarray(w, dtype=float)
