@@ -19,7 +19,7 @@ import os
 import platform
 import time
 
-from analysis.provenance import short_commit
+from analysis.provenance import emit, short_commit
 
 TARGET_SESSION_S = 60.0
 
@@ -103,12 +103,7 @@ def main(argv=None):
             print(lines[-1], flush=True)
     ratio = worst / TARGET_SESSION_S
     lines += ["", f"Longest session: {worst:.1f} s ({ratio:.2f} of the target)."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
-        print(f"wrote {args.out}")
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":

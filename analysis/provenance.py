@@ -1,4 +1,4 @@
-"""Where an analysis table came from: the commit it was made at."""
+"""Where an analysis table came from (the commit it was made at), and where it goes."""
 
 import subprocess
 
@@ -11,3 +11,13 @@ def short_commit():
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def emit(lines, out=None):
+    """Print a table's lines and, with ``out``, write them there too."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if out:
+        with open(out, "w") as f:
+            f.write(text)
+        print(f"wrote {out}")

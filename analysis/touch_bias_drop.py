@@ -23,7 +23,7 @@ import re
 
 import numpy as np
 
-from analysis.provenance import short_commit
+from analysis.provenance import emit, short_commit
 
 SETTINGS = (("without the drop", False), ("with the drop", True))
 
@@ -125,12 +125,7 @@ def main(argv=None):
             f"{s['max_mm']:.2f} | {s['ratio_median']:.2f} | {s['ratio_p90']:.2f} | "
             f"{s['trusted']} | {s['trusted_above']} | {s['covered']}/{s['runs']} |"
         )
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
-        print(f"wrote {args.out}")
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":
