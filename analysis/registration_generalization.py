@@ -4,8 +4,8 @@ The organs of ``analysis/scenarios/generalization.yaml`` (ellipsoid tops of
 15 to 60 mm curvature radius, a bean with a concave side and steep flanks,
 the two phantoms, the shared liver), each with its true pose drawn per seed
 (about 10 mm and 15 degrees around its nominal pose), probed in full
-quasistatic sessions (EI, the scenario's budget: 19 + 100 probes, the
-liver lobe 19 + 60) without noise and with the paper's (0.3 mm, 0.1 N).
+quasistatic sessions (EI, the scenarios' budget: 19 + 100 probes) without
+noise and with the paper's (0.3 mm, 0.1 N).
 Every session's log is then registered again, from the paper's guess (the
 identity and the default seeds around it), to the exact CAD model and to
 CAD models deviating from the organ by a smooth 0.3 mm and 1 mm
