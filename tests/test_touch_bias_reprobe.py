@@ -55,3 +55,31 @@ def test_the_drop_summary_counts_what_it_says():
     assert s["ratio_median"] == 2.0
     assert s["trusted"] == 2 and s["trusted_above"] == 1
     assert s["covered"] == 2
+
+
+def test_gaussian_touches_fall_anywhere_in_their_own_gaussian_tail(phantom):
+    """The bound diagnosis's null: when the touches' errors are white and
+    Gaussian, the share of Gaussian draws at or above the bare fit's error
+    is spread over (0, 1), not stuck near 0 as the prober's were."""
+    from conftest import paper_targets
+
+    from analysis.bound_diagnosis import gaussian_tail
+
+    targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.018), 60, 0)
+    shares = []
+    for trial in range(12):
+        rng = np.random.default_rng(trial)
+        records = simulate_probes(
+            phantom, PAPER_X_CR, targets, 500.0, position_noise=0.3e-3, rng=rng
+        )
+        records = [r for r in records if r.status == "ok"]
+        A = np.array([r.contact_point for r in records])
+        points = np.vstack([r.positions for r in records])
+        error, sigma, p90, share = gaussian_tail(
+            phantom, PAPER_X_CR, A, np.zeros(len(A)), points, 16, rng
+        )
+        assert 0.2e-3 < sigma < 0.4e-3  # the 0.3 mm along the normal, estimated
+        assert p90 > 0
+        shares.append(share)
+    assert 0.25 < np.mean(shares) < 0.75, shares
+    assert sum(s <= 0.05 for s in shares) <= 3, shares
