@@ -84,38 +84,28 @@ def gaussian_tail(surface, X, A, z, points, draws, rng, bias_prior_m=None):
 
 def diagnose(logs, organ, noise, seed, draws, gaussian, first_noise_seed=1000):
     """One row per draw: (full RMS mm, bare RMS mm, remainder std mm, Gaussian p90 mm, P(>=))."""
-    from analysis.registration_generalization import _drawn, log_path
-    from diagrams.station import QuasistaticScenarioProber
-    from models.cad import cad_model
-    from models.scenarios import X_CR
-    from systems.estimation import point_to_plane as p2p
+    from analysis.touch_bias_reprobe import reprobe
     from systems.estimation.loop import distinct, is_usable
     from systems.estimation.metrics import registration_rms
-    from systems.estimation.probe_log import read_probe_log
-    from systems.estimation.registration import register
-    from systems.estimation.surface import SurfaceModel
 
-    scenario, mesh = _drawn(organ, noise, seed)
-    session = read_probe_log(log_path(logs, organ, noise, seed))
-    prober, _, _ = QuasistaticScenarioProber(scenario, mesh)
-    X = np.asarray(X_CR(scenario))
-    surface = SurfaceModel(cad_model(mesh, scenario.cad, seed))
+    surface, X, out = reprobe(logs, organ, noise, seed, draws, first_noise_seed)
     rows = []
-    for d in range(draws):
-        rng = np.random.default_rng(first_noise_seed + d)
-        probed = [prober.probe(r.target, r.probe_id, rng) for r in session]
-        records = distinct([r for r in probed if is_usable(r)])
+    for d, draw in enumerate(out):
+        # The RMS over the usable records' points, as the registration benchmark's.
+        records = distinct([r for r in draw["records"] if is_usable(r)])
         points = np.vstack([r.positions for r in records])
-        full = register(surface, records, limits=p2p.TrustLimits(bootstrap_draws=0))
-        touches, _ = p2p.gate_probes(records)
-        A = np.array([t.point for t in touches])
-        z = p2p.touch_bias_regressor(touches)
         error, sigma, p90, share = gaussian_tail(
-            surface, X, A, z, points, gaussian, np.random.default_rng([seed, d])
+            surface,
+            X,
+            draw["touches"],
+            draw["z"],
+            points,
+            gaussian,
+            np.random.default_rng([seed, d]),
         )
         rows.append(
             (
-                registration_rms(full.transform, X, points) * 1e3,
+                registration_rms(draw["transform"], X, points) * 1e3,
                 error * 1e3,
                 sigma * 1e3,
                 p90 * 1e3,

@@ -65,10 +65,12 @@ def decile_means(z, values, bins=10):
 
 
 def reprobe(logs, organ, noise, seed, draws, first_noise_seed=1000):
-    """The draws of one session's targets: per draw the touches (R), their
-    residuals at the true pose, stiffnesses, the registration RMS and floor."""
+    """The draws of one session's targets: per draw its records, the touches
+    (R), their residuals at the true pose, stiffnesses and touch-bias
+    regressor, the registration's transform, RMS and floor."""
     from analysis.registration_generalization import _drawn, log_path
     from diagrams.station import QuasistaticScenarioProber
+    from models.cad import cad_model
     from models.scenarios import X_CR
     from systems.estimation import point_to_plane as p2p
     from systems.estimation.metrics import registration_rms
@@ -80,7 +82,7 @@ def reprobe(logs, organ, noise, seed, draws, first_noise_seed=1000):
     session = read_probe_log(log_path(logs, organ, noise, seed))
     prober, _, _ = QuasistaticScenarioProber(scenario, mesh)
     X = np.asarray(X_CR(scenario))
-    surface = SurfaceModel(mesh)
+    surface = SurfaceModel(cad_model(mesh, scenario.cad, seed))
     out = []
     for d in range(draws):
         t0 = time.perf_counter()
@@ -93,10 +95,13 @@ def reprobe(logs, organ, noise, seed, draws, first_noise_seed=1000):
         residuals = p2p.point_to_plane_residuals(surface, A, X)[2]
         out.append(
             {
+                "records": records,
                 "ids": [t.probe_id for t in touches],
                 "touches": A,
                 "residuals": residuals,
                 "stiffness": np.array([t.stiffness for t in touches]),
+                "z": p2p.touch_bias_regressor(touches),
+                "transform": result.transform,
                 "rms_mm": registration_rms(result.transform, X, points) * 1e3,
                 "floor_mm": result.uncertainty.floor_rms_m * 1e3,
                 "wall_s": time.perf_counter() - t0,
