@@ -12,8 +12,15 @@ ratio's median and 90th percentile (issue 15's targets: 1.5x and 2.5x at
 the paper's noise), how many runs are vouched for, how many of those are
 above 1 mm, and how many the bound covers.
 
+``--compare normals`` sets, the same way, the CAD surface's triangle
+normals (the registration's) against vertex normals blended over the
+triangle (``SurfaceModel(smooth_normals=True)``), both with the drop: on a
+coarse CAD mesh (the shared liver's edges are 6.6 mm at the median) the
+point-to-plane cost of face normals turns at the edges, and this measures
+whether that is what moves the pose.
+
     python -m analysis.touch_bias_drop --logs DIR [--organ shared_liver]
-        [--noise paper] [--out FILE.md]
+        [--noise paper] [--compare drop|normals] [--out FILE.md]
 """
 
 import argparse
@@ -25,11 +32,17 @@ import numpy as np
 
 from analysis.provenance import emit, short_commit
 
-SETTINGS = (("without the drop", False), ("with the drop", True))
+# The settings each comparison registers every log with, by name:
+# (drop_stiff_on_disagreement, the CAD surface's smooth_normals).
+COMPARISONS = {
+    "drop": (("without the drop", (False, False)), ("with the drop", (True, False))),
+    "normals": (("face normals", (True, False)), ("blended vertex normals", (True, True))),
+}
+SETTINGS = COMPARISONS["drop"]
 
 
-def register_log(path, organ, noise, seed):
-    """[(rms mm, floor mm, trusted, bound mm)] without and with the drop."""
+def register_log(path, organ, noise, seed, settings=SETTINGS):
+    """[(rms mm, floor mm, trusted, bound mm)], one per setting of ``settings``."""
     from analysis.registration_generalization import _drawn
     from models.cad import cad_model
     from models.scenarios import X_CR
@@ -43,10 +56,13 @@ def register_log(path, organ, noise, seed):
     records = distinct([r for r in read_probe_log(path) if is_usable(r)])
     X = np.asarray(X_CR(scenario))
     points = np.vstack([r.positions for r in records])
-    surface = SurfaceModel(cad_model(mesh, scenario.cad, seed))
+    cad = cad_model(mesh, scenario.cad, seed)
+    surfaces = {}
     out = []
-    for _, drop in SETTINGS:
-        result = register(surface, records, drop_stiff_on_disagreement=drop)
+    for _, (drop, smooth) in settings:
+        if smooth not in surfaces:
+            surfaces[smooth] = SurfaceModel(cad, smooth_normals=smooth)
+        result = register(surfaces[smooth], records, drop_stiff_on_disagreement=drop)
         u = result.uncertainty
         out.append(
             (
@@ -83,30 +99,32 @@ def main(argv=None):
     parser.add_argument("--logs", required=True, help="a benchmark run's session logs")
     parser.add_argument("--organ", default="shared_liver")
     parser.add_argument("--noise", default="paper")
+    parser.add_argument("--compare", choices=sorted(COMPARISONS), default="drop")
     parser.add_argument("--out", help="also write the table here (markdown)")
     args = parser.parse_args(argv)
+    settings = COMPARISONS[args.compare]
     pattern = os.path.join(args.logs, f"{args.organ}__{args.noise}__s*.csv")
     paths = sorted(glob.glob(pattern), key=lambda p: int(re.search(r"__s(\d+)\.csv$", p)[1]))
     if not paths:
         parser.error(f"no session log matches {pattern}")
     lines = [
         f"At {short_commit()}: `python -m analysis.touch_bias_drop --logs DIR --organ "
-        f"{args.organ} --noise {args.noise}` on {len(paths)} session logs (each registered "
+        f"{args.organ} --noise {args.noise} --compare {args.compare}` on {len(paths)} session logs (each registered "
         "again from the paper's guess, against the seed's true pose).",
         "",
         "| seed | "
-        + " | ".join(f"{name}: RMS mm, RMS/floor, trusted, 90 % bound mm" for name, _ in SETTINGS)
+        + " | ".join(f"{name}: RMS mm, RMS/floor, trusted, 90 % bound mm" for name, _ in settings)
         + " |",
         "|---|---|---|",
     ]
-    runs = {name: [] for name, _ in SETTINGS}
+    runs = {name: [] for name, _ in settings}
     seeds = []
     for path in paths:
         seed = int(re.search(r"__s(\d+)\.csv$", path)[1])
         seeds.append(seed)
         cells = []
         for (name, _), r in zip(
-            SETTINGS, register_log(path, args.organ, args.noise, seed), strict=True
+            settings, register_log(path, args.organ, args.noise, seed, settings), strict=True
         ):
             runs[name].append(r)
             cells.append(f"{r[0]:.2f}, {r[0] / r[1]:.2f}, {'yes' if r[2] else 'no'}, {r[3]:.2f}")
@@ -118,7 +136,7 @@ def main(argv=None):
         "RMS/floor | trusted | trusted above 1 mm | within the 90 % bound |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, _ in SETTINGS:
+    for name, _ in settings:
         s = summary(runs[name])
         lines.append(
             f"| {name} | {s['runs']} | {s['median_mm']:.2f} | {s['p90_mm']:.2f} | "

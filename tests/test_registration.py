@@ -50,6 +50,31 @@ def test_closest_points_on_a_sphere(phantom):
     assert np.all(np.sum(normals * dirs, axis=1) > 0.99)  # outward
 
 
+
+def test_blended_normals_follow_a_coarse_spheres_curvature_and_face_normals_do_not():
+    """``smooth_normals`` (``analysis.touch_bias_drop --compare normals``):
+    on an 80-triangle sphere, whose faces turn 20 degrees at each edge, the
+    vertex normals blended at the closest point stay within a few degrees of
+    the sphere's radial normal (on a sphere the blend is radial: within a
+    degree); the face normals are up to about 20 degrees off near the
+    vertices. The closest points are the same."""
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    face, smooth = SurfaceModel(mesh), SurfaceModel(mesh, smooth_normals=True)
+    dirs = np.random.default_rng(1).normal(size=(500, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    points = 0.05 * dirs
+    c_face, n_face, _, _ = face.closest(points)
+    c_smooth, n_smooth, _, _ = smooth.closest(points)
+    np.testing.assert_array_equal(c_face, c_smooth)
+    np.testing.assert_allclose(np.linalg.norm(n_smooth, axis=1), 1.0)
+    radial = c_smooth / np.linalg.norm(c_smooth, axis=1, keepdims=True)
+
+    def off_deg(n):
+        return np.degrees(np.arccos(np.clip(np.sum(n * radial, axis=1), -1, 1)))
+
+    assert off_deg(n_face).max() > 15.0
+    assert off_deg(n_smooth).max() < 1.0
+
 @pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "paper-noise"])
 def test_cmu_recovers_the_paper_transform(phantom, noise):
     """Table II's Examples 1-3 pose, from the identity guess, on a curved organ.
