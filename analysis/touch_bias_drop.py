@@ -109,8 +109,9 @@ def main(argv=None):
         parser.error(f"no session log matches {pattern}")
     lines = [
         f"At {short_commit()}: `python -m analysis.touch_bias_drop --logs DIR --organ "
-        f"{args.organ} --noise {args.noise} --compare {args.compare}` on {len(paths)} session logs (each registered "
-        "again from the paper's guess, against the seed's true pose).",
+        f"{args.organ} --noise {args.noise} --compare {args.compare}` on {len(paths)} "
+        "session logs (each registered again from the paper's guess, against the seed's "
+        "true pose).",
         "",
         "| seed | "
         + " | ".join(f"{name}: RMS mm, RMS/floor, trusted, 90 % bound mm" for name, _ in settings)
