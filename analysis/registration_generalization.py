@@ -18,6 +18,11 @@ the "session" row. It writes the runs (CSV) and the table (markdown) to
 
     python -m analysis.registration_generalization [--seeds 20] [--workers 2] \
         [--scenarios NAME ...] [--out analysis/registration]
+
+Too long for one sitting (about 280 sessions and their registrations: some
+three hours on two cores), it runs in parts, each a slice of the organs,
+noises or seeds with its own ``--out``, and the table is made of them all:
+``--table-from PART1/generalization.csv PART2/generalization.csv ...``.
 """
 
 import argparse
@@ -421,6 +426,31 @@ def _read_rows(path):
     return rows
 
 
+def join_parts(paths):
+    """The runs of several earlier CSVs (a benchmark's parts), in order.
+
+    Raises:
+        ValueError: a run (organ, noise, seed, registration, CAD deviation)
+            in two of them, or a file with no runs.
+    """
+    rows, seen = [], {}
+    for path in paths:
+        part = _read_rows(path)
+        if not part:
+            raise ValueError(f"{path} holds no runs")
+        for r in part:
+            key = (r["organ"], r["noise"], r["seed"], r["registration"], r["cad_deviation_mm"])
+            if key in seen:
+                raise ValueError(
+                    f"{r['organ']} {r['noise']} seed {r['seed']} {r['registration']} at "
+                    f"{r['cad_deviation_mm']} mm is in both {seen[key]} and {path}: give each "
+                    "run's part once"
+                )
+            seen[key] = path
+        rows.extend(part)
+    return rows
+
+
 def add_model_floors(rows):
     """Each deviating-CAD row's ``model_error_floor``, computed anew (once a draw)."""
     cache = {}
@@ -470,16 +500,23 @@ def main(argv=None):
     parser.add_argument(
         "--table-from",
         metavar="CSV",
-        help="no sessions: the table of an earlier run's CSV, with the CAD-error floors added",
+        nargs="+",
+        help="no sessions: the table of earlier runs' CSVs, with the CAD-error floors added "
+        "(several: the parts of one benchmark run a slice at a time, each with --scenarios, "
+        "--noises or --first-seed and its own --out)",
     )
     args = parser.parse_args(argv)
     if args.table_from:
-        rows = add_model_floors(_read_rows(args.table_from))
+        try:
+            rows = join_parts(args.table_from)
+        except ValueError as err:
+            parser.error(str(err))
+        rows = add_model_floors(rows)
         seeds = sorted({int(r["seed"]) for r in rows})
         names = list(dict.fromkeys(r["organ"] for r in rows))
         header = (
             f"Registration on {len(names)} organs, poses drawn per seed (seeds {seeds[0]}-"
-            f"{seeds[-1]}), quasistatic EI sessions (table from {args.table_from})."
+            f"{seeds[-1]}), quasistatic EI sessions (table from {', '.join(args.table_from)})."
         )
         return _write(args.out, rows, header)
     from models.scenarios import scenario_names

@@ -1,5 +1,6 @@
 """A CAD model that differs from the organ: its deviation, and what the registration says of it."""
 
+import csv
 import dataclasses
 
 import numpy as np
@@ -223,8 +224,6 @@ def test_a_run_from_logs_keeps_its_sessions_and_says_where_its_floors_came_from(
 ):
     """--from-logs reads the sessions' rows, not rewrites them, and its header
     says so; --floors-from adds the earlier run's floors, with or without it."""
-    import csv
-
     import analysis.registration_generalization as gen
 
     monkeypatch.setattr(gen, "one_session", _session)
@@ -319,3 +318,31 @@ def test_a_coverage_draw_registers_a_drawn_pose_with_and_without_the_noise_state
         assert 0 < r["linear_bound_mm"] <= r["bound_mm"]
         assert 0 < r["rms_mm"] < r["bound_mm"]
         assert r["floor_mm"] > 1.0 and not r["trusted"]
+
+
+def test_a_benchmark_run_in_parts_is_tabled_whole_and_a_run_in_two_parts_is_refused(
+    tmp_path, monkeypatch, capsys
+):
+    import analysis.registration_generalization as gen
+
+    monkeypatch.setattr(gen, "add_model_floors", lambda rows: rows)
+
+    a, b, c = (tmp_path / f"{k}.csv" for k in "abc")
+    gen._write_csv(str(a), [_benchmark_row("robust", 0.0, seed=0)])
+    gen._write_csv(str(b), [_benchmark_row("robust", 0.0, seed=1)])
+    gen._write_csv(str(c), [_benchmark_row("robust", 0.0, seed=1)])
+    rows = gen.join_parts([str(a), str(b)])
+    assert [r["seed"] for r in rows] == [0, 1]
+    with pytest.raises(ValueError, match=r"seed 1 robust at 0.0 mm is in both .*b.csv and .*c"):
+        gen.join_parts([str(a), str(b), str(c)])
+    (tmp_path / "empty.csv").write_text("organ,noise,seed\n")
+    with pytest.raises(ValueError, match="holds no runs"):
+        gen.join_parts([str(a), str(tmp_path / "empty.csv")])
+    out = tmp_path / "whole"
+    assert gen.main(["--table-from", str(a), str(b), "--out", str(out)]) == 0
+    header = (out / "generalization.md").read_text().splitlines()[0]
+    assert "(seeds 0-1)" in header and "a.csv, " in header and "b.csv)" in header
+    assert len(list(csv.DictReader(open(out / "generalization.csv")))) == 2
+    with pytest.raises(SystemExit):
+        gen.main(["--table-from", str(b), str(c), "--out", str(tmp_path / "refused")])
+    assert "give each run's part once" in capsys.readouterr().err
