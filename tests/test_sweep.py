@@ -237,16 +237,27 @@ def test_a_sweep_runs_each_strategy_with_its_own_gp_unless_told():
 
 def test_the_strategy_sweeps_parts_run_each_of_its_tasks_once():
     # The strategy sweep is run in parts that fit a session; joined, their
-    # results must resume the whole file with nothing left over or run twice.
-    whole = {
+    # results must resume the whole file with nothing run twice, and nothing
+    # left over but the repeats the parts say they leave out: seeds 15-19 of
+    # the strategies without random choices on the noise-free scenarios,
+    # which give the same run at every seed.
+    tasks = load_sweep(os.path.join(REPO, "analysis/sweeps/strategies.yaml")).tasks()
+    whole = {t.task_id for t in tasks}
+    repeats = {
         t.task_id
-        for t in load_sweep(os.path.join(REPO, "analysis/sweeps/strategies.yaml")).tasks()
+        for t in tasks
+        if t.target in ("multimodal", "silicone_artery", "liver_inclusion")
+        and t.strategy in ("lse", "joint", "ucb", "maxvar", "grid")
+        and t.seed >= 15
     }
+    assert len(repeats) == 3 * 5 * 5
     folder = os.path.join(REPO, "analysis/sweeps/parts")
     parts = [load_sweep(os.path.join(folder, f)).tasks() for f in sorted(os.listdir(folder))]
     ids = [t.task_id for tasks in parts for t in tasks]
     assert len(ids) == len(set(ids)), "a task is in two parts"
-    assert set(ids) == whole, f"not in any part: {sorted(whole - set(ids))[:3]}"
+    assert set(ids) <= whole, f"not in the whole file: {sorted(set(ids) - whole)[:3]}"
+    left = whole - set(ids)
+    assert left == repeats, f"not in any part: {sorted(left - repeats)[:3]}"
 
 
 def test_results_file_drops_a_line_cut_by_a_kill_and_refuses_other_columns(tmp_path):
