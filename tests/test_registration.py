@@ -50,7 +50,6 @@ def test_closest_points_on_a_sphere(phantom):
     assert np.all(np.sum(normals * dirs, axis=1) > 0.99)  # outward
 
 
-
 def test_blended_normals_follow_a_coarse_spheres_curvature_and_face_normals_do_not():
     """``smooth_normals`` (``analysis.touch_bias_drop --compare normals``):
     on an 80-triangle sphere, whose faces turn 20 degrees at each edge, the
@@ -74,6 +73,7 @@ def test_blended_normals_follow_a_coarse_spheres_curvature_and_face_normals_do_n
 
     assert off_deg(n_face).max() > 15.0
     assert off_deg(n_smooth).max() < 1.0
+
 
 @pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "paper-noise"])
 def test_cmu_recovers_the_paper_transform(phantom, noise):
