@@ -12,7 +12,7 @@ ratio's median and 90th percentile (issue 15's targets: 1.5x and 2.5x at
 the paper's noise), how many runs are vouched for, how many of those are
 above 1 mm, and how many the bound covers.
 
-``--compare normals`` sets, the same way, the CAD surface's triangle
+``--compare normals`` compares, the same way, the CAD surface's triangle
 normals (the registration's) against vertex normals blended over the
 triangle (``SurfaceModel(smooth_normals=True)``), both with the drop: on a
 coarse CAD mesh (the shared liver's edges are 6.6 mm at the median) the
