@@ -426,6 +426,12 @@ def _read_rows(path):
     return rows
 
 
+def run_key(r):
+    """What names one run of the benchmark: (organ, noise, seed, registration,
+    CAD deviation)."""
+    return (r["organ"], r["noise"], int(r["seed"]), r["registration"], r["cad_deviation_mm"])
+
+
 def join_parts(paths):
     """The runs of several earlier CSVs (a benchmark's parts), in order.
 
@@ -439,7 +445,7 @@ def join_parts(paths):
         if not part:
             raise ValueError(f"{path} holds no runs")
         for r in part:
-            key = (r["organ"], r["noise"], r["seed"], r["registration"], r["cad_deviation_mm"])
+            key = run_key(r)
             if key in seen:
                 raise ValueError(
                     f"{r['organ']} {r['noise']} seed {r['seed']} {r['registration']} at "
@@ -614,14 +620,10 @@ def take_floors(rows, earlier):
         How many runs took them.
     """
     keys = ("gls_floor_mm", "gls_noisy_floor_mm")
-
-    def key(r):
-        return (r["organ"], r["noise"], int(r["seed"]), r["registration"], r["cad_deviation_mm"])
-
-    floors = {key(r): r for r in earlier if any(r.get(k) is not None for k in keys)}
+    floors = {run_key(r): r for r in earlier if any(r.get(k) is not None for k in keys)}
     taken = 0
     for r in rows:
-        source = floors.get(key(r))
+        source = floors.get(run_key(r))
         if source is None or any(r.get(k) is not None for k in keys):
             continue
         for k in keys:

@@ -119,10 +119,8 @@ def main(argv=None):
         "|---|---|---|",
     ]
     runs = {name: [] for name, _ in settings}
-    seeds = []
     for path in paths:
         seed = int(re.search(r"__s(\d+)\.csv$", path)[1])
-        seeds.append(seed)
         cells = []
         for (name, _), r in zip(
             settings, register_log(path, args.organ, args.noise, seed, settings), strict=True

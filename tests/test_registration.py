@@ -52,10 +52,9 @@ def test_closest_points_on_a_sphere(phantom):
 
 def test_blended_normals_follow_a_coarse_spheres_curvature_and_face_normals_do_not():
     """``smooth_normals`` (``analysis.touch_bias_drop --compare normals``):
-    on an 80-triangle sphere, whose faces turn 20 degrees at each edge, the
-    vertex normals blended at the closest point stay within a few degrees of
-    the sphere's radial normal (on a sphere the blend is radial: within a
-    degree); the face normals are up to about 20 degrees off near the
+    on an 80-triangle sphere the vertex normals blended at the closest point
+    are the sphere's radial normal (within a degree: on a sphere the blend
+    is radial); the face normals are up to about 20 degrees off near the
     vertices. The closest points are the same."""
     mesh = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
     face, smooth = SurfaceModel(mesh), SurfaceModel(mesh, smooth_normals=True)
