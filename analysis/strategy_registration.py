@@ -41,41 +41,78 @@ def _organ(target):
     return organ_mesh(load_scenario(target))
 
 
-def register_prefix(task):
-    """(row key, RMS mm or None, error) of one run's first ``n`` probes."""
-    key, target, seed, log, n = task
+# The touch noise the design floor is stated at, m: the floor is linear in
+# it, so it sets the scale only; strategies compare by their ratio.
+FLOOR_NOISE_M = 0.1e-3
+
+
+def _prefix(target, seed, log, n):
+    """(scenario posed at the seed, CAD surface, usable records) of a run's
+    first ``n`` probes."""
     from models.cad import cad_model
-    from models.scenarios import X_CR, load_scenario, realize_pose
-    from systems.estimation.errors import RegistrationError
+    from models.scenarios import load_scenario, realize_pose
     from systems.estimation.loop import distinct, is_usable
-    from systems.estimation.metrics import registration_rms
     from systems.estimation.probe_log import read_probe_log
-    from systems.estimation.registration import register
     from systems.estimation.surface import SurfaceModel
 
     scenario = realize_pose(load_scenario(target), seed)
     records = distinct([r for r in read_probe_log(log)[:n] if is_usable(r)])
     # The CAD model the session's estimator had (diagrams.station).
-    surface = SurfaceModel(cad_model(_organ(target), scenario.cad, seed))
+    return scenario, SurfaceModel(cad_model(_organ(target), scenario.cad, seed)), records
+
+
+def design_floor_mm(surface, X_CR, records, sigma=FLOOR_NOISE_M):
+    """What the probes' placement leaves to the noise: the predicted RMS over
+    their points of a least-squares registration at the true pose X_CR, with
+    white touch noise ``sigma`` along the normals (the 6x6 point-to-plane
+    information of the touches, ``PoseInformation.rms_floor``), mm. The joint
+    strategy's pose probes lower this; a bias the touches share (over stiff
+    tissue, from the contact model) is not in it."""
+    from systems.estimation.information import pose_information
+    from systems.estimation.pose import transform_points
+
+    touches = np.array([r.contact_point for r in records])
+    points = np.vstack([r.positions for r in records])
+    info = pose_information(surface, X_CR, touches)
+    return info.rms_floor(sigma, transform_points(np.asarray(X_CR, dtype=float), points)) * 1e3
+
+
+def register_prefix(task):
+    """(row key, RMS mm or None, error, design floor mm) of one run's first
+    ``n`` probes; with ``register`` False the RMS is not computed (None),
+    the floor is."""
+    key, target, seed, log, n, *rest = task
+    from models.scenarios import X_CR
+    from systems.estimation.errors import RegistrationError
+    from systems.estimation.metrics import registration_rms
+    from systems.estimation.registration import register
+
+    scenario, surface, records = _prefix(target, seed, log, n)
+    X = X_CR(scenario)
+    floor = design_floor_mm(surface, X, records)
+    if rest and not rest[0]:
+        return key, None, None, floor
     try:
         result = register(surface, records)
     except RegistrationError as err:
-        return key, None, str(err)
+        return key, None, str(err), floor
     points = np.vstack([r.positions for r in records])
-    return key, registration_rms(result.transform, X_CR(scenario), points) * 1e3, None
+    return key, registration_rms(result.transform, X, points) * 1e3, None, floor
 
 
-RUN_COLUMNS = ("task_id", "target", "strategy", "seed", "rms_mm", "error")
+RUN_COLUMNS = ("task_id", "target", "strategy", "seed", "rms_mm", "error", "floor_mm")
 
 
 def read_known(paths):
-    """{task_id: (rms mm or None, error)} of earlier per-run files."""
+    """{task_id: (rms mm or None, error, design floor mm or None)} of earlier
+    per-run files (files written before the floor was kept have none)."""
     known = {}
     for path in paths:
         with open(path, newline="") as f:
             for row in csv.DictReader(f):
                 rms = float(row["rms_mm"]) if row["rms_mm"] else None
-                known[row["task_id"]] = (rms, row["error"] or None)
+                floor = float(row["floor_mm"]) if row.get("floor_mm") else None
+                known[row["task_id"]] = (rms, row["error"] or None, floor)
     return known
 
 
@@ -86,40 +123,56 @@ def registration_table(rows, found, at, initial, source):
 
     Args:
         rows: The finished simulated runs (``read_results``, labelled).
-        found: {task_id: (rms mm or None, error)} for every row.
+        found: {task_id: (rms mm or None, error, design floor mm or None)} for
+            every row.
     """
     groups = {}
     for r in rows:
-        rms, _ = found[r["task_id"]]
+        rms, _, floor = found[r["task_id"]]
         iou = r.get(f"iou_at_{at}", "")
-        g = groups.setdefault((r["target"], r["strategy"]), {"rms": [], "iou": [], "failed": 0})
+        g = groups.setdefault(
+            (r["target"], r["strategy"]), {"rms": [], "iou": [], "floor": [], "failed": 0}
+        )
         if rms is None:
             g["failed"] += 1
         else:
             g["rms"].append(rms)
         if iou != "":
             g["iou"].append(float(iou))
+        if floor is not None:
+            g["floor"].append(floor)
     seeds = sorted({int(r["seed"]) for r in rows})
     lines = [
         f"Registration (robust, from the paper's guess) on the first {initial} + "
         f"{at} probes of each run, against the true pose; IoU at the same "
         f"checkpoint. Seeds {_seed_ranges(seeds)}. From {source}.",
         "",
+        "The design floor is what the probes' placement leaves to touch noise "
+        f"alone: the predicted RMS of least squares at the true pose with "
+        f"{FLOOR_NOISE_M * 1e3:g} mm of white noise along each touch's normal "
+        "(`design_floor_mm`; linear in the noise, so its ratio is the design's). "
+        "Where the RMS is far above what the noise gives, the error is a bias "
+        "that placement for the noise does not remove.",
+        "",
         "| scenario | strategy | runs | mean RMS (mm) | median | x best strategy's mean "
-        f"| IoU@{at} | IoU - best | failed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| IoU@{at} | IoU - best | failed | design floor (mm) | x best floor |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for target in dict.fromkeys(t for t, _ in groups):
         mine = {s: g for (t, s), g in groups.items() if t == target}
         best_rms = min(np.mean(g["rms"]) for g in mine.values() if g["rms"])
         best_iou = max(np.mean(g["iou"]) for g in mine.values() if g["iou"])
+        floors = [np.mean(g["floor"]) for g in mine.values() if g["floor"]]
+        best_floor = min(floors) if floors else np.nan
         for strategy, g in mine.items():
             rms = np.mean(g["rms"]) if g["rms"] else np.nan
             iou = np.mean(g["iou"]) if g["iou"] else np.nan
+            floor = np.mean(g["floor"]) if g["floor"] else np.nan
             lines.append(
                 f"| {target} | {strategy} | {len(g['rms'])} | {rms:.3f} "
                 f"| {np.median(g['rms']) if g['rms'] else np.nan:.3f} | {rms / best_rms:.2f} "
-                f"| {iou:.2f} | {iou - best_iou:+.2f} | {g['failed']} |"
+                f"| {iou:.2f} | {iou - best_iou:+.2f} | {g['failed']} "
+                + (f"| {floor:.3f} | {floor / best_floor:.2f} |" if g["floor"] else "| - | - |")
             )
     return lines
 
@@ -165,20 +218,27 @@ def main(argv=None):
         if r["kind"] != "scenario" or r["status"] != "ok":
             continue
         rows.append(r)
-        if r["task_id"] not in known:
-            root = os.path.dirname(os.path.abspath(results))
-            log = os.path.join(root, r["out_dir"], "probes.csv")
-            if not os.path.exists(log):
-                parser.error(
-                    f"{r['task_id']}: no probe log at {log} and no --known row: give "
-                    "the per-run file of the run that registered it"
-                )
-            tasks.append((r["task_id"], r["target"], int(r["seed"]), log, n))
+        root = os.path.dirname(os.path.abspath(results))
+        log = os.path.join(root, r["out_dir"], "probes.csv")
+        have = known.get(r["task_id"])
+        if have is None and not os.path.exists(log):
+            parser.error(
+                f"{r['task_id']}: no probe log at {log} and no --known row: give "
+                "the per-run file of the run that registered it"
+            )
+        if have is None or (have[2] is None and os.path.exists(log)):
+            # A known row without its floor, its log still there: the floor
+            # alone (geometry, no registration).
+            tasks.append((r["task_id"], r["target"], int(r["seed"]), log, n, have is None))
     if not rows:
         parser.error(f"{', '.join(args.results)} hold no finished simulated run")
     with ProcessPoolExecutor(args.workers) as pool:
-        found = {key: (rms, err) for key, rms, err in pool.map(register_prefix, tasks)}
-    found.update({k: v for k, v in known.items() if k not in found})
+        done = {
+            key: (rms, err, floor) for key, rms, err, floor in pool.map(register_prefix, tasks)
+        }
+    found = dict(known)
+    for key, (rms, err, floor) in done.items():
+        found[key] = (rms, err, floor) if key not in known else (*known[key][:2], floor)
     source = ", ".join(args.results)
     text = "\n".join(registration_table(rows, found, args.at, args.initial, source))
     print(text)
@@ -191,7 +251,7 @@ def main(argv=None):
         w = csv.writer(f)
         w.writerow(RUN_COLUMNS)
         for r in rows:
-            rms, err = found[r["task_id"]]
+            rms, err, floor = found[r["task_id"]]
             w.writerow(
                 [
                     r["task_id"],
@@ -200,6 +260,7 @@ def main(argv=None):
                     r["seed"],
                     "" if rms is None else f"{rms:.6f}",
                     err or "",
+                    "" if floor is None else f"{floor:.6f}",
                 ]
             )
     print(f"wrote {path} and its per-run file")

@@ -50,6 +50,30 @@ def test_gains_are_the_determinant_and_the_error_they_change(seed):
         )
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_the_floor_is_the_rms_error_of_least_squares_under_touch_noise(seed):
+    # Least squares on touches with white noise sigma along their normals
+    # moves the pose by (J^T J)^-1 J^T e; its mean-square displacement over
+    # other points, over many draws, is the floor squared.
+    Q, n = _random_touches(seed)
+    c = Q.mean(axis=0)
+    J = pose_jacobian(Q, n, c)
+    info = PoseInformation(np.eye(4), c, J.T @ J, Q)
+    over = _random_touches(seed + 20, k=50)[0] * 1.5
+    sigma = 2e-4
+    rng = np.random.default_rng(seed)
+    dx = np.linalg.solve(J.T @ J, J.T @ (sigma * rng.standard_normal((len(Q), 4000))))
+    d = over - c
+    moved = np.cross(dx[:3].T[:, None, :], d[None, :, :]) + dx[3:].T[:, None, :]
+    observed = np.sqrt(np.mean(np.sum(moved**2, axis=2)))
+    assert info.rms_floor(sigma, over) == pytest.approx(observed, rel=0.03)
+    # Twice the noise, twice the floor; over the touches by default.
+    assert info.rms_floor(2 * sigma, over) == pytest.approx(2 * info.rms_floor(sigma, over))
+    assert info.rms_floor(sigma) == pytest.approx(
+        sigma * np.sqrt(_mean_square_error(J.T @ J, Q, c)), rel=1e-6
+    )
+
+
 def test_a_probe_that_observes_what_the_touches_do_not_is_worth_most(phantom):
     # Touches on the phantom's flat top observe height and two tilts only;
     # one on a flank observes a sideways shift. The flank gains the most,

@@ -2,9 +2,10 @@
 
 import csv
 
+import numpy as np
 import pytest
 
-from analysis.strategy_registration import main, read_known
+from analysis.strategy_registration import FLOOR_NOISE_M, design_floor_mm, main, read_known
 from diagrams.sweep import ResultsFile, SweepTask, result_columns
 
 
@@ -54,11 +55,12 @@ def test_a_sweep_in_two_parts_is_tabled_whole_from_each_parts_registrations(tmp_
     table = (out / "registration_at_60.md").read_text()
     assert "Seeds 0-3." in table
     # lse: mean of 0.2, 0.2, 0.4, 0.4 = 0.3, three times grid's 0.1.
-    assert "| multimodal | lse | 4 | 0.300 | 0.300 | 3.00 | 0.60 | +0.00 | 0 |" in table
-    assert "| multimodal | grid | 4 | 0.100 | 0.100 | 1.00 | 0.50 | -0.10 | 0 |" in table
+    # No log and no floor in the earlier files: the design floor is not known.
+    assert "| multimodal | lse | 4 | 0.300 | 0.300 | 3.00 | 0.60 | +0.00 | 0 | - | - |" in table
+    assert "| multimodal | grid | 4 | 0.100 | 0.100 | 1.00 | 0.50 | -0.10 | 0 | - | - |" in table
     # The joined per-run file holds every run once and can be given again.
     again = read_known([out / "registration_at_60.csv"])
-    assert len(again) == 8 and again[rows_b[0]["task_id"]] == (0.4, None)
+    assert len(again) == 8 and again[rows_b[0]["task_id"]] == (0.4, None, None)
 
 
 def test_a_run_without_its_log_or_a_known_row_is_named(tmp_path, capsys):
@@ -67,3 +69,40 @@ def test_a_run_without_its_log_or_a_known_row_is_named(tmp_path, capsys):
         main([str(tmp_path / "results.csv"), "--workers", "1"])
     err = capsys.readouterr().err
     assert rows[0]["task_id"] in err and "no probe log" in err
+
+
+def _records(surface, X_CR, half_width, n=5):
+    from systems.estimation.pose import invert, transform_points
+    from systems.estimation.probe_log import ProbeRecord
+    from systems.estimation.synthetic import roi_over_apex, surface_below
+
+    roi = roi_over_apex(X_CR, half_width=half_width)
+    hits, _, hit = surface_below(surface, X_CR, roi.grid(n=n))
+    touches = transform_points(invert(X_CR), hits[hit])
+    return [
+        ProbeRecord(
+            i,
+            "ok",
+            p,
+            p,
+            [0, 0, 1],
+            positions=np.repeat(p[None], 10, axis=0),
+            forces=np.zeros((10, 3)),
+        )
+        for i, p in enumerate(touches)
+    ]
+
+
+def test_the_design_floor_falls_as_the_probes_spread_and_scales_with_the_noise(phantom):
+    # The same 25 probes over a 4 mm patch of the phantom's top and over
+    # 20 mm: the patch leaves the tilts and the sideways shifts to the
+    # noise, so its floor is several times the spread grid's.
+    from systems.estimation.synthetic import PAPER_X_CR
+
+    patch = design_floor_mm(phantom, PAPER_X_CR, _records(phantom, PAPER_X_CR, 0.002))
+    spread = design_floor_mm(phantom, PAPER_X_CR, _records(phantom, PAPER_X_CR, 0.010))
+    assert spread > 0 and patch > 3 * spread
+    twice = design_floor_mm(
+        phantom, PAPER_X_CR, _records(phantom, PAPER_X_CR, 0.010), sigma=2 * FLOOR_NOISE_M
+    )
+    assert twice == pytest.approx(2 * spread)

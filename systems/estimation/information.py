@@ -72,6 +72,16 @@ class PoseInformation:
         den = (1.0 + np.einsum("ij,ij->i", SJ, J)) * np.trace(S @ M)
         return np.maximum(num / den, 0.0)
 
+    def rms_floor(self, sigma, over_C=None):
+        """The predicted RMS registration error over ``over_C`` (default: the
+        touches) of a least-squares fit to these touches with independent
+        noise of ``sigma`` along each normal: sigma sqrt(tr(S M)), S = I^-1
+        and M as in ``rms_reduction``, m. What the design leaves to the
+        noise alone; a bias the touches share is not in it."""
+        return float(sigma) * float(
+            np.sqrt(np.trace(self._covariance() @ self._displacement_moment(over_C)))
+        )
+
     def _covariance(self):
         # Regularized: with few touches some direction may be unobserved, and
         # a touch that observes it is then worth the most (a large finite gain).
