@@ -135,3 +135,25 @@ def test_what_the_gp_models_by_default_follows_the_strategy():
     assert PalpationLoop(roi, config=stated).planner.gp.output == "stiffness"
     assert stated.resolved_gp_output() == "stiffness"
     assert EstimatorConfig(strategy="ei").resolved_gp_output("lse") == "log"
+
+
+def test_a_copy_shares_the_records_and_goes_on_as_the_original_would(phantom):
+    # The estimator copies its loop on every probe: the records and fits,
+    # never changed once taken in, are shared; the rest is the copy's own,
+    # so a copy that goes on probing leaves the original as it was and
+    # chooses what the original then does.
+    import copy
+
+    loop = PalpationLoop(roi_over_apex(PAPER_X_CR), surface=phantom, seed=3)
+    for _ in run(loop, phantom, 22):
+        pass
+    other = copy.deepcopy(loop)
+    assert other.records is not loop.records and other.records[5] is loop.records[5]
+    assert other.fits[5] is loop.fits[5] and other.planner is not loop.planner
+    assert other.surface is loop.surface
+    theirs = [s.desired[-1].copy() for s in run(other, phantom, 3, seed=9, first_id=22)]
+    assert len(loop.records) == len(loop.fits) == len(loop.desired) == 22
+    assert loop.planner.gp.n_samples_ < other.planner.gp.n_samples_
+    ours = [s.desired[-1].copy() for s in run(loop, phantom, 3, seed=9, first_id=22)]
+    np.testing.assert_array_equal(ours, theirs)
+    np.testing.assert_array_equal(other.registration.transform, loop.registration.transform)

@@ -27,6 +27,7 @@ Frames: R the robot (tool) frame, where the map lives and probes are aimed;
 C the CAD frame; the registration estimates X_CR.
 """
 
+import copy
 import typing
 from dataclasses import dataclass, field
 
@@ -260,6 +261,19 @@ class PalpationLoop:
         self._full = True
         self.desired = []
         self.gp_samples = []
+
+    def __deepcopy__(self, memo):
+        """A copy whose state is its own, sharing the probe records and their
+        fits: those are taken in once and never changed (the lists are
+        appended to, each the copy's own), and they are most of what a copy
+        would otherwise duplicate (the estimator copies its loop on every
+        probe: ``systems.estimator.EstimatorState``)."""
+        for item in (*self.records, *self.fits):
+            memo[id(item)] = item
+        other = PalpationLoop.__new__(PalpationLoop)
+        memo[id(self)] = other
+        other.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        return other
 
     def replay(self, records):
         """Take in a session's records as if they had been probed: the loop of a
