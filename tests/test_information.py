@@ -31,12 +31,17 @@ def _mean_square_error(information, points, center):
     return total / len(points)
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_gains_are_the_determinant_and_the_error_they_change(seed):
+def _information_of_random_touches(seed):
+    """(touches, their centroid, Jacobian, PoseInformation) of 30 random touches."""
     Q, n = _random_touches(seed)
     c = Q.mean(axis=0)
     J = pose_jacobian(Q, n, c)
-    info = PoseInformation(np.eye(4), c, J.T @ J, Q)
+    return Q, c, J, PoseInformation(np.eye(4), c, J.T @ J, Q)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gains_are_the_determinant_and_the_error_they_change(seed):
+    Q, c, J, info = _information_of_random_touches(seed)
     q, m = _random_touches(seed + 10, k=4)
     j = pose_jacobian(q, m, c)
     for i in range(4):
@@ -55,10 +60,7 @@ def test_the_floor_is_the_rms_error_of_least_squares_under_touch_noise(seed):
     # Least squares on touches with white noise sigma along their normals
     # moves the pose by (J^T J)^-1 J^T e; its mean-square displacement over
     # other points, over many draws, is the floor squared.
-    Q, n = _random_touches(seed)
-    c = Q.mean(axis=0)
-    J = pose_jacobian(Q, n, c)
-    info = PoseInformation(np.eye(4), c, J.T @ J, Q)
+    Q, c, J, info = _information_of_random_touches(seed)
     over = _random_touches(seed + 20, k=50)[0] * 1.5
     sigma = 2e-4
     rng = np.random.default_rng(seed)
