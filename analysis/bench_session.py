@@ -81,9 +81,13 @@ def main(argv=None):
     parser.add_argument("--out", help="also write the table here (markdown)")
     args = parser.parse_args(argv)
     names = args.organs or scenario_names(SCENARIOS_FILE)
+    # The command as given, so a partial run's table says which it was.
+    given = (f" --organs {' '.join(args.organs)}" if args.organs else "") + (
+        f" --noises {' '.join(args.noises)}" if args.noises != list(NOISES) else ""
+    )
     lines = [
         f"At {short_commit()} on {platform.node()} ({os.cpu_count()} cores), one session at "
-        f"a time: `python -m analysis.bench_session --seed {args.seed}`. Target: a full "
+        f"a time: `python -m analysis.bench_session{given} --seed {args.seed}`. Target: a full "
         f"session under {TARGET_SESSION_S:.0f} s.",
         "",
         "| organ | noise | probes | build s | session s | within target | contact queries "
