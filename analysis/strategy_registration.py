@@ -81,7 +81,7 @@ def register_prefix(task):
     """(row key, RMS mm or None, error, design floor mm) of one run's first
     ``n`` probes; with ``register`` False the RMS is not computed (None),
     the floor is."""
-    key, target, seed, log, n, *rest = task
+    key, target, seed, log, n, register_it = task
     from models.scenarios import X_CR
     from systems.estimation.errors import RegistrationError
     from systems.estimation.metrics import registration_rms
@@ -90,7 +90,7 @@ def register_prefix(task):
     scenario, surface, records = _prefix(target, seed, log, n)
     X = X_CR(scenario)
     floor = design_floor_mm(surface, X, records)
-    if rest and not rest[0]:
+    if not register_it:
         return key, None, None, floor
     try:
         result = register(surface, records)
@@ -162,17 +162,16 @@ def registration_table(rows, found, at, initial, source):
         mine = {s: g for (t, s), g in groups.items() if t == target}
         best_rms = min(np.mean(g["rms"]) for g in mine.values() if g["rms"])
         best_iou = max(np.mean(g["iou"]) for g in mine.values() if g["iou"])
-        floors = [np.mean(g["floor"]) for g in mine.values() if g["floor"]]
-        best_floor = min(floors) if floors else np.nan
+        best_floor = min((np.mean(g["floor"]) for g in mine.values() if g["floor"]), default=0)
         for strategy, g in mine.items():
             rms = np.mean(g["rms"]) if g["rms"] else np.nan
             iou = np.mean(g["iou"]) if g["iou"] else np.nan
-            floor = np.mean(g["floor"]) if g["floor"] else np.nan
+            floor = np.mean(g["floor"]) if g["floor"] else None
             lines.append(
                 f"| {target} | {strategy} | {len(g['rms'])} | {rms:.3f} "
                 f"| {np.median(g['rms']) if g['rms'] else np.nan:.3f} | {rms / best_rms:.2f} "
                 f"| {iou:.2f} | {iou - best_iou:+.2f} | {g['failed']} "
-                + (f"| {floor:.3f} | {floor / best_floor:.2f} |" if g["floor"] else "| - | - |")
+                + ("| - | - |" if floor is None else f"| {floor:.3f} | {floor / best_floor:.2f} |")
             )
     return lines
 
