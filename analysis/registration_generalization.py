@@ -263,6 +263,7 @@ def _row(name, noise, seed, records, X_true, kind, deviation):
                 total_floor_mm=u.total_floor_rms_m * 1e3,
                 bound_mm=u.rms_bound_m * 1e3,
                 linear_bound_mm=u.linear_rms_bound_m * 1e3,
+                calibration=u.calibration,
                 bootstrap_mm=u.bootstrap_rms_m * 1e3,
                 offset_mm=u.offset_from_minimum_m * 1e3,
                 stiff_disagreement_mm=u.stiff_disagreement_m * 1e3,
@@ -410,7 +411,7 @@ def _read_rows(path):
     numeric = {"cad_deviation_mm", "rms_mm", "floor_mm", "residual_mm", "condition", "wall_s"}
     numeric |= {"model_floor_mm", "gls_floor_mm", "gls_noisy_floor_mm"}
     numeric |= {"cad_floor_mm", "total_floor_mm"}
-    numeric |= {"bound_mm", "linear_bound_mm", "bootstrap_mm", "offset_mm"}
+    numeric |= {"bound_mm", "linear_bound_mm", "bootstrap_mm", "offset_mm", "calibration"}
     numeric |= {"stiff_disagreement_mm", "stiff_disagreement_limit_mm", "stiff_shift_mm"}
     rows = []
     with open(path, newline="") as f:

@@ -189,6 +189,51 @@ def test_trust_limits_are_checked():
     for draws in (-1, 2.5, True):
         with pytest.raises(ValueError, match="bootstrap_draws.*whole number"):
             TrustLimits(bootstrap_draws=draws).validate()
+    for name in ("calibration", "calibration_stated"):
+        for value in (0.8, float("nan"), float("inf")):
+            with pytest.raises(ValueError, match=f"{name}.*at least 1.*never narrows"):
+                TrustLimits(**{name: value}).validate()
+
+
+def test_a_calibration_widens_every_bound_by_its_factor_and_the_flag_reads_it(phantom):
+    """``TrustLimits.calibration`` multiplies the bounds (the linearized and
+    the bootstrap's) and nothing else; the stated-error factor is taken only
+    with a CAD error stated."""
+    records = touches(phantom, PAPER_X_CR, n=30, seed=1, noise=0.3e-3)
+    plain, wide = (
+        register(phantom, records, limits=TrustLimits(calibration=c)).uncertainty
+        for c in (1.0, 1.7)
+    )
+    assert wide.rms_bound_m == pytest.approx(1.7 * plain.rms_bound_m, rel=1e-9)
+    assert wide.linear_rms_bound_m == pytest.approx(1.7 * plain.linear_rms_bound_m, rel=1e-9)
+    assert wide.floor_rms_m == plain.floor_rms_m
+    assert np.array_equal(wide.transform, plain.transform)
+    assert wide.calibration == 1.7 and plain.calibration == 1.0
+    assert wide.summary()["rms_bound_calibration"] == 1.7
+    # A limit the model's bound is within and the widened one is not.
+    limit = 1.3 * plain.rms_bound_m
+    assert register(phantom, records, limits=TrustLimits(max_rms_m=limit)).uncertainty.trusted
+    flagged = register(
+        phantom, records, limits=TrustLimits(max_rms_m=limit, calibration=1.7)
+    ).uncertainty
+    assert not flagged.trusted
+    assert any("calibration on sessions" in r for r in flagged.reasons), flagged.reasons
+    # The stated-error factor leaves an exact model's bound alone ...
+    other = register(phantom, records, limits=TrustLimits(calibration_stated=3.0)).uncertainty
+    assert other.rms_bound_m == plain.rms_bound_m and other.calibration == 1.0
+    # ... and is the one taken with an error stated.
+    stated = CadError(0.3e-3, (0.02, 0.04))
+    u1, u3 = (
+        register(
+            phantom,
+            records,
+            cad_error=stated,
+            limits=TrustLimits(bootstrap_draws=0, calibration=2.0, calibration_stated=c),
+        ).uncertainty
+        for c in (1.0, 3.0)
+    )
+    assert u3.rms_bound_m == pytest.approx(3.0 * u1.rms_bound_m, rel=1e-9)
+    assert u3.calibration == 3.0 and u1.calibration == 1.0
 
 
 def test_the_bootstrap_is_seeded_and_its_quantile_bounds_the_rms(phantom):

@@ -403,6 +403,10 @@ class PoseUncertainty:
             reported is within that of where the soft touches put it); NaN
             when the test did not reject, m.
         confidence: The probability ``rms_bound_m`` is stated at.
+        calibration: The factor the model's bounds were widened by
+            (``TrustLimits.calibration``, or ``calibration_stated`` with a
+            CAD error stated); ``rms_bound_m`` and ``linear_rms_bound_m``
+            hold it, so the model's own bound is either over it.
         transform: The X_CR it describes: the chosen minimum, or with
             ``mean`` the minima's posterior mean (``minima_mean``); the
             registration reports it.
@@ -433,6 +437,7 @@ class PoseUncertainty:
     stiff_disagreement_limit_m: float = float("nan")
     stiff_shift_m: float = float("nan")
     confidence: float = float("nan")
+    calibration: float = 1.0
     transform: np.ndarray = field(default=None, repr=False)
     beta_m: float = 0.0
     minima_weights: np.ndarray = field(default=None, repr=False)
@@ -476,6 +481,7 @@ class PoseUncertainty:
             "stiff_disagreement_limit_mm": self.stiff_disagreement_limit_m * 1e3,
             "stiff_shift_mm": self.stiff_shift_m * 1e3,
             "rms_bound_confidence": self.confidence,
+            "rms_bound_calibration": self.calibration,
             "minima_weights": (
                 [] if self.minima_weights is None else [float(w) for w in self.minima_weights]
             ),
@@ -561,6 +567,27 @@ class TrustLimits:
     # a probe).
     bootstrap_draws: int = 32
     bootstrap_seed: int = 0
+    # What the model of the touches lacks, measured: the bound above (the
+    # larger of the linearized and the bootstrap's, with their offsets)
+    # multiplied by this. The touches a session makes are not the white
+    # Gaussian ones the model draws (``analysis.bound_diagnosis``: under
+    # the prober's own noise the least-squares fit lands in the model's far
+    # tail in some draws, along the pose's weak direction), and on session
+    # logs the model's 90 % bound covered 0.79 of held-out runs at the
+    # paper's noise. The factor is a split-conformal calibration (Vovk,
+    # Gammerman and Shafer 2005; Angelopoulos and Bates 2023, sec. 2.3,
+    # the score the error over the model's bound): the ceil((n + 1) q)-th
+    # smallest score of n registrations of calibration sessions, which
+    # bounds a new run's score with probability at least q when the run is
+    # drawn like them (organs, poses, noise). Measured with
+    # ``python -m analysis.bound_calibration`` (its table:
+    # ``analysis/registration/bound_calibration.md``); 1: the model's bound
+    # as it is (what the tests of the model against its own draws take).
+    calibration: float = 1.0
+    # ... with a CAD error stated (``CadError``), whose model (a stationary
+    # field of given RMS and wavelengths) the deviating models meet less
+    # well still: its own factor, from the same calibration.
+    calibration_stated: float = 1.0
 
     def validate(self, label="limits"):
         if not self.max_rms_m > 0:
@@ -573,6 +600,13 @@ class TrustLimits:
             raise ValueError(
                 f"{label}.max_smooth_to_stated: {self.max_smooth_to_stated} must be positive"
             )
+        for name in ("calibration", "calibration_stated"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 1):
+                raise ValueError(
+                    f"{label}.{name}: {value} must be a finite factor of at least 1 (1: the "
+                    "model's bound as it is; a calibration widens it, never narrows it)"
+                )
         draws = self.bootstrap_draws
         if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 0:
             raise ValueError(
@@ -770,6 +804,9 @@ def pose_uncertainty(
     ) < max(np.hypot(floor, cad_floor), 1e-6)
     bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
+    # The calibration (``TrustLimits.calibration``) widens what the model
+    # says, before the flag reads it.
+    factor = limits.calibration_stated if stated else limits.calibration
     disagreement, disagreement_limit, T_soft = _stiff_disagreement(
         surface,
         A,
@@ -800,6 +837,8 @@ def pose_uncertainty(
             f"where the rest put it (their noise allows {disagreement_limit * 1e3:.2f} mm; "
             f"the pose reported is {shift * 1e3:.2f} mm from there"
         )
+    bound = factor * bound
+    bootstrap_bound = factor * bootstrap_bound
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if offset > limits.max_rms_m:
@@ -832,10 +871,16 @@ def pose_uncertainty(
         reasons.append(
             f"the registration RMS may exceed {limits.max_rms_m * 1e3:g} mm: "
             f"{limits.confidence:.0%} of {len(bootstrap)} registrations of touches drawn at the "
-            f"solution (its noise and bias) are within {bootstrap_bound * 1e3:.2f} mm of it "
-            f"(the linearized bound {bound * 1e3:.2f} mm): the pose lies in a valley that "
-            "lets it go further than its curvature says"
+            f"solution (its noise and bias) are within {bootstrap_bound / factor * 1e3:.2f} mm "
+            f"of it (the linearized bound {bound / factor * 1e3:.2f} mm): the pose lies in a "
+            "valley that lets it go further than its curvature says"
             + (f"; both bounds count {pulled})" if pulled else "")
+            + (
+                f"; widened {factor:g} times by its calibration on sessions, "
+                f"{bootstrap_bound * 1e3:.2f} mm"
+                if factor > 1
+                else ""
+            )
         )
     if bound > limits.max_rms_m:
         parts = []
@@ -857,6 +902,8 @@ def pose_uncertainty(
                 f" at a touch noise of {limits.min_sigma_m * 1e3:g} mm, the least it assumes "
                 f"(the residuals' {sigma * 1e3:.3f} mm would vouch for any geometry)"
             )
+        if factor > 1:
+            at += f", widened {factor:g} times by its calibration on sessions"
         reasons.append(
             f"the registration RMS may exceed {limits.max_rms_m * 1e3:g} mm: its "
             f"{limits.confidence:.0%} bound is {bound * 1e3:.2f} mm{at} (predicted floor "
@@ -895,6 +942,7 @@ def pose_uncertainty(
             float(np.sqrt(np.mean(bootstrap**2))) if len(bootstrap) else float("nan")
         ),
         confidence=limits.confidence,
+        calibration=factor,
         transform=estimate[0],
         beta_m=estimate[1],
         minima_weights=minima[0],

@@ -1,4 +1,5 @@
-"""Means with Student-t confidence intervals, for tables and curve bands."""
+"""Means with Student-t confidence intervals, for tables and curve bands, and
+the split-conformal quantile a calibration of a bound takes."""
 
 import numpy as np
 from scipy import stats
@@ -31,6 +32,30 @@ def curve_band(curves, confidence=0.95):
         t = stats.t.ppf(0.5 + confidence / 2, np.maximum(n - 1, 1))
         half = np.where(n > 1, t * sd / np.sqrt(np.maximum(n, 1)), 0.0)
     return m, np.nan_to_num(half)
+
+
+def conformal_quantile(scores, q):
+    """The split-conformal q quantile of n calibration scores: their
+    ceil((n + 1) q)-th smallest.
+
+    If a new score is exchangeable with the n (drawn the same way), it is at
+    most this with probability at least q, and less than q + 1 / (n + 1)
+    for scores without ties (Vovk, Gammerman and Shafer 2005; Angelopoulos
+    and Bates 2023, sec. 1 and appendix D). Infinite when n is too few for
+    q (fewer than q / (1 - q)): no finite order statistic holds it.
+
+    Raises:
+        ValueError: q outside (0, 1), or a score that is not finite.
+    """
+    if not 0 < q < 1:
+        raise ValueError(f"conformal_quantile: q = {q} must be within (0, 1)")
+    x = np.sort(np.asarray(scores, dtype=float).reshape(-1))
+    if not np.all(np.isfinite(x)):
+        raise ValueError(
+            "conformal_quantile: every score must be finite (a failed run has none: leave it out)"
+        )
+    k = int(np.ceil((x.size + 1) * q - 1e-9))  # (n + 1) q a whole number, in floats
+    return float(x[k - 1]) if k <= x.size else float("inf")
 
 
 def format_interval(m, lo, hi, digits):
