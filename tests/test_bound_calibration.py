@@ -97,3 +97,20 @@ def test_the_script_refuses_a_check_on_the_seeds_it_calibrated_on(tmp_path, caps
         w.writerows(rows)
     assert bc.main(["--calibrate", str(path), "--check", str(path)]) == 2
     assert "in both the calibration and the check runs" in capsys.readouterr().err
+
+
+def test_the_default_factors_are_the_committed_calibrations():
+    """``TrustLimits``' defaults are what the calibration script makes of the
+    committed calibration runs (so neither changes without the other)."""
+    import os
+
+    from analysis.registration_generalization import join_parts
+    from systems.estimation.point_to_plane import TrustLimits
+
+    path = os.path.join(
+        os.path.dirname(bc.__file__), "registration", "generalization_paper_seeds60-69.csv"
+    )
+    limits = TrustLimits()
+    f = bc.factors(join_parts([path]), limits.confidence, "paper")
+    assert f[bc.EXACT] == (pytest.approx(limits.calibration, abs=5e-4), 70)
+    assert f[bc.STATED] == (pytest.approx(limits.calibration_stated, abs=5e-4), 140)

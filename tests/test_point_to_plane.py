@@ -97,14 +97,16 @@ def test_the_predicted_spread_matches_a_monte_carlo_over_noise_draws(phantom):
     centroid = np.mean([r.contact_point for r in clean], axis=0)
     rng = np.random.default_rng(7)
     errors, floors, bounds, plug_in, params, boot = [], [], [], [], [], []
-    linear = TrustLimits(bootstrap_draws=0)
+    # The model's own bounds (no calibration on sessions) against draws of
+    # the model.
+    linear = TrustLimits(bootstrap_draws=0, calibration=1.0)
     for i in range(200):
         noisy = [
             dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
             for r in clean
         ]
         # The bootstrap on every 20th draw (it registers 32 times).
-        limits = TrustLimits(bootstrap_seed=i) if i % 20 == 0 else linear
+        limits = TrustLimits(bootstrap_seed=i, calibration=1.0) if i % 20 == 0 else linear
         result = register(
             phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma, limits=limits
         )
@@ -212,14 +214,17 @@ def test_a_calibration_widens_every_bound_by_its_factor_and_the_flag_reads_it(ph
     assert wide.summary()["rms_bound_calibration"] == 1.7
     # A limit the model's bound is within and the widened one is not.
     limit = 1.3 * plain.rms_bound_m
-    assert register(phantom, records, limits=TrustLimits(max_rms_m=limit)).uncertainty.trusted
+    trusted = register(phantom, records, limits=TrustLimits(max_rms_m=limit, calibration=1.0))
+    assert trusted.uncertainty.trusted
     flagged = register(
         phantom, records, limits=TrustLimits(max_rms_m=limit, calibration=1.7)
     ).uncertainty
     assert not flagged.trusted
     assert any("calibration on sessions" in r for r in flagged.reasons), flagged.reasons
     # The stated-error factor leaves an exact model's bound alone ...
-    other = register(phantom, records, limits=TrustLimits(calibration_stated=3.0)).uncertainty
+    other = register(
+        phantom, records, limits=TrustLimits(calibration=1.0, calibration_stated=3.0)
+    ).uncertainty
     assert other.rms_bound_m == plain.rms_bound_m and other.calibration == 1.0
     # ... and is the one taken with an error stated.
     stated = CadError(0.3e-3, (0.02, 0.04))
@@ -311,7 +316,10 @@ def test_the_bootstrap_draws_its_touches_from_the_model_not_from_the_data(phanto
 def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_misses(phantom):
     """20 touches on a 16 mm patch at 0.3 mm of noise: the pose's valley is
     curved enough that the linearized 90 % bound covers the true error in
-    too few of 40 noise draws, and the bootstrap's bound in about 90 %."""
+    too few of 40 noise draws, and the bootstrap's bound in about 90 %: the
+    model's own bounds against its own (white Gaussian) touches, without
+    the calibration on sessions."""
+    model = TrustLimits(calibration=1.0)
     targets = paper_targets(roi_over_apex(PAPER_X_CR, 0.008), 20, 0)
     clean = [r for r in simulate_probes(phantom, PAPER_X_CR, targets, 500.0) if r.status == "ok"]
     pts = points(clean)
@@ -323,12 +331,14 @@ def test_on_a_small_patch_the_bootstrap_bound_covers_what_the_linearized_one_mis
             dataclasses.replace(r, contact_point=r.contact_point + rng.normal(0, sigma) * r.normal)
             for r in clean
         ]
-        u = register(phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma).uncertainty
+        u = register(
+            phantom, noisy, initial_guesses=[PAPER_X_CR], noise_m=sigma, limits=model
+        ).uncertainty
         error = registration_rms(u.transform, PAPER_X_CR, pts)
         linear.append(error <= u.linear_rms_bound_m)
         bootstrap.append(error <= u.rms_bound_m)
         # The noise estimated from 20 residuals: its own uncertainty counted.
-        u = register(phantom, noisy, initial_guesses=[PAPER_X_CR]).uncertainty
+        u = register(phantom, noisy, initial_guesses=[PAPER_X_CR], limits=model).uncertainty
         plug_in.append(registration_rms(u.transform, PAPER_X_CR, pts) <= u.rms_bound_m)
     # Measured: 0.78 and 0.93; with the noise estimated, 0.88 (0.68 with the
     # estimate taken as known). The draws centred on the data, not on the
@@ -694,7 +704,9 @@ def test_a_rejecting_touch_bias_test_adds_the_reported_poses_distance(phantom, m
             A,
             PAPER_X_CR,
             noise_m=1e-4,
-            limits=TrustLimits(max_rms_m=0.01e-3, bootstrap_draws=0),  # reasons always
+            limits=TrustLimits(
+                max_rms_m=0.01e-3, bootstrap_draws=0, calibration=1.0
+            ),  # reasons always
             solutions=[(PAPER_X_CR, 0.0), (other, 0.0)],
             mean=True,
         )

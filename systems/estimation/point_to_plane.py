@@ -583,11 +583,22 @@ class TrustLimits:
     # ``python -m analysis.bound_calibration`` (its table:
     # ``analysis/registration/bound_calibration.md``); 1: the model's bound
     # as it is (what the tests of the model against its own draws take).
-    calibration: float = 1.0
+    # 1.058: from the benchmark's 7 organs at the paper's noise, seeds
+    # 60-69 (70 registrations to the exact model, at 9ef8976). Checked on
+    # seeds 80-99 (140 runs, none calibrated on): the bound covered 0.79
+    # of them before and 0.83 after, 2 and 1 runs vouched for above 1 mm.
+    # Coverage given one calibration set of 70 scatters (its law is
+    # Beta(64, 7): 0.84-0.95 in 90 % of sets), and the model's own
+    # coverage was 0.86 on seeds 60-69 against 0.79 on 80-99: the factor
+    # takes the first, and the second is what a user should expect of it.
+    calibration: float = 1.058
     # ... with a CAD error stated (``CadError``), whose model (a stationary
     # field of given RMS and wavelengths) the deviating models meet less
-    # well still: its own factor, from the same calibration.
-    calibration_stated: float = 1.0
+    # well still: its own factor, from the same calibration (140
+    # registrations, the seeds' models deviating 0.3 and 1 mm). On seeds
+    # 80-99 at the paper's noise it took coverage from 0.76 to 0.90 at
+    # 0.3 mm and from 0.66 to 0.81 at 1 mm.
+    calibration_stated: float = 1.490
 
     def validate(self, label="limits"):
         if not self.max_rms_m > 0:
