@@ -62,6 +62,7 @@ from systems.estimation.registration import (
     default_initial_guesses,
     observability,
 )
+from systems.estimation.statistics import order_statistic_rank
 from systems.estimation.stiffness import fit_probe_stiffness
 
 # Cauchy's weight 1 / (1 + (r / (k s))^2) with k = 2.385: 95 % efficiency
@@ -1143,7 +1144,7 @@ def bootstrap_quantile(draws, q):
     x = np.sort(np.asarray(draws, dtype=float).reshape(-1))
     if x.size == 0:
         raise ValueError("bootstrap_quantile needs at least one draw")
-    return float(x[min(int(np.ceil(q * (x.size + 1))), x.size) - 1])
+    return float(x[min(order_statistic_rank(x.size, q), x.size) - 1])
 
 
 def _square_root(C):

@@ -2,7 +2,10 @@
 the split-conformal quantile a calibration of a bound takes."""
 
 import numpy as np
-from scipy import stats
+
+# scipy.stats is imported where a Student t is needed, not here: the
+# registration takes its order statistic from this module, and the import
+# (about 0.6 s) would come with every registration's start-up.
 
 
 def mean_interval(values, confidence=0.95):
@@ -18,12 +21,16 @@ def mean_interval(values, confidence=0.95):
     m = float(v.mean())
     if v.size < 2 or np.all(v == v[0]):
         return (m, m, m)
+    from scipy import stats
+
     half = stats.t.ppf(0.5 + confidence / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
     return (m, m - half, m + half)
 
 
 def curve_band(curves, confidence=0.95):
     """(mean, half-width) per column of (runs, points) curves, NaN-aware."""
+    from scipy import stats
+
     curves = np.asarray(curves, dtype=float)
     n = np.sum(np.isfinite(curves), axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -32,6 +39,14 @@ def curve_band(curves, confidence=0.95):
         t = stats.t.ppf(0.5 + confidence / 2, np.maximum(n - 1, 1))
         half = np.where(n > 1, t * sd / np.sqrt(np.maximum(n, 1)), 0.0)
     return m, np.nan_to_num(half)
+
+
+def order_statistic_rank(n, q):
+    """ceil((n + 1) q): the rank (from 1) of the smallest of n exchangeable
+    draws that lies above a new one with probability at least q (the n
+    draws cut the line into n + 1 parts of equal chance). Above n when n is
+    too few for q."""
+    return int(np.ceil(q * (n + 1)))
 
 
 def conformal_quantile(scores, q):
@@ -54,7 +69,7 @@ def conformal_quantile(scores, q):
         raise ValueError(
             "conformal_quantile: every score must be finite (a failed run has none: leave it out)"
         )
-    k = int(np.ceil((x.size + 1) * q - 1e-9))  # (n + 1) q a whole number, in floats
+    k = order_statistic_rank(x.size, q)
     return float(x[k - 1]) if k <= x.size else float("inf")
 
 
