@@ -816,9 +816,6 @@ def pose_uncertainty(
     ) < max(np.hypot(floor, cad_floor), 1e-6)
     bound = bound + (0.0 if counted else offset)
     bootstrap_bound = bootstrap_bound + offset
-    # The calibration (``TrustLimits.calibration``) widens what the model
-    # says, before the flag reads it.
-    factor = limits.calibration_stated if stated else limits.calibration
     disagreement, disagreement_limit, T_soft = _stiff_disagreement(
         surface,
         A,
@@ -849,8 +846,11 @@ def pose_uncertainty(
             f"where the rest put it (their noise allows {disagreement_limit * 1e3:.2f} mm; "
             f"the pose reported is {shift * 1e3:.2f} mm from there"
         )
-    bound = factor * bound
-    bootstrap_bound = factor * bootstrap_bound
+    # The calibration (``TrustLimits.calibration``) widens what the model
+    # says, before the flag reads it; the reasons name both.
+    factor = limits.calibration_stated if stated else limits.calibration
+    model_bound, model_bootstrap_bound = bound, bootstrap_bound
+    bound, bootstrap_bound = factor * bound, factor * bootstrap_bound
     correlation = neighbour_correlation(A, r, limits.neighbours, limits.neighbour_radius_m)
     reasons = []
     if offset > limits.max_rms_m:
@@ -883,8 +883,8 @@ def pose_uncertainty(
         reasons.append(
             f"the registration RMS may exceed {limits.max_rms_m * 1e3:g} mm: "
             f"{limits.confidence:.0%} of {len(bootstrap)} registrations of touches drawn at the "
-            f"solution (its noise and bias) are within {bootstrap_bound / factor * 1e3:.2f} mm "
-            f"of it (the linearized bound {bound / factor * 1e3:.2f} mm): the pose lies in a "
+            f"solution (its noise and bias) are within {model_bootstrap_bound * 1e3:.2f} mm "
+            f"of it (the linearized bound {model_bound * 1e3:.2f} mm): the pose lies in a "
             "valley that lets it go further than its curvature says"
             + (f"; both bounds count {pulled})" if pulled else "")
             + (
