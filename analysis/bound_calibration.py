@@ -93,7 +93,12 @@ def factors(rows, confidence, noise=None):
 def check(rows, chosen, max_rms_mm):
     """Per condition (noise, CAD deviation) of the check runs: (runs, covered by
     the model's bound, by the calibrated one, vouched for above the limit by
-    each, median model bound mm, median calibrated bound mm)."""
+    each (the model's None when a run was made with a factor), median model
+    bound mm, median calibrated bound mm).
+
+    Raises:
+        ValueError: a run made with a wider factor than the one checked.
+    """
     table = {}
     for r in rows:
         k = kind(r)
@@ -101,9 +106,20 @@ def check(rows, chosen, max_rms_mm):
             continue
         bound = model_bound(r)
         c = chosen[k]
-        # The factor only widens the bound: a run flagged stays flagged, and
-        # one trusted stays so while its widened bound is within the limit.
-        trusted_model = r["trusted"] if (r.get("calibration") or 1.0) == 1.0 else None
+        made_with = r.get("calibration") or 1.0
+        if c < made_with:
+            # A run flagged by its wider bound alone could be trusted at c:
+            # the CSV cannot say.
+            raise ValueError(
+                f"{r['organ']} {r['noise']} seed {r['seed']} was registered with a factor "
+                f"{made_with:g}, above the {c:g} checked: its flag at {c:g} is not in the CSV. "
+                "Check runs made with the model's bound (TrustLimits(calibration=1.0, "
+                "calibration_stated=1.0)) or a factor no larger"
+            )
+        # A wider bound only flags more: a run flagged stays flagged, and one
+        # trusted stays so while its widened bound is within the limit. The
+        # model's own flag is known only for runs made with it.
+        trusted_model = r["trusted"] if made_with == 1.0 else None
         trusted_calibrated = bool(r["trusted"]) and c * bound <= max_rms_mm
         key = (r["noise"], r["cad_deviation_mm"])
         t = table.setdefault(
@@ -122,7 +138,10 @@ def check(rows, chosen, max_rms_mm):
         t["model"] += r["rms_mm"] <= bound
         t["calibrated"] += r["rms_mm"] <= c * bound
         above = r["rms_mm"] > max_rms_mm
-        t["vouched_model"] += bool(trusted_model) and above
+        if trusted_model is None or t["vouched_model"] is None:
+            t["vouched_model"] = None
+        else:
+            t["vouched_model"] += trusted_model and above
         t["vouched_calibrated"] += trusted_calibrated and above
         t["bounds"].append(bound)
         per = t["organs"].setdefault(r["organ"], [0, 0, 0])
@@ -175,11 +194,12 @@ def report(calibration_rows, check_rows, confidence, max_rms_mm, noise, sources)
             lines.append(
                 f"| {noise_name} | {dev:g} | {t['runs']} | {t['model']}/{t['runs']} "
                 f"({t['model'] / t['runs']:.2f}) | {t['calibrated']}/{t['runs']} "
-                f"({t['calibrated'] / t['runs']:.2f}) | {t['vouched_model']} "
+                f"({t['calibrated'] / t['runs']:.2f}) "
+                f"| {'-' if t['vouched_model'] is None else t['vouched_model']} "
                 f"| {t['vouched_calibrated']} | {np.median(t['bounds']):.2f} "
                 f"| {factor * np.median(t['bounds']):.2f} | {per} |"
             )
-    return lines, chosen
+    return lines
 
 
 def main(argv=None):
@@ -206,7 +226,7 @@ def main(argv=None):
                 f"seeds {sorted(shared)} are in both the calibration and the check runs: a "
                 "check on the runs calibrated on says nothing; give the check other seeds"
             )
-        lines, _ = report(
+        lines = report(
             calibration_rows,
             check_rows,
             limits.confidence,

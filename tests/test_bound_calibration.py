@@ -114,3 +114,17 @@ def test_the_default_factors_are_the_committed_calibrations():
     f = bc.factors(join_parts([path]), limits.confidence, "paper")
     assert f[bc.EXACT] == (pytest.approx(limits.calibration, abs=5e-4), 70)
     assert f[bc.STATED] == (pytest.approx(limits.calibration_stated, abs=5e-4), 140)
+
+
+def test_the_check_does_not_guess_the_flag_of_runs_made_with_a_wider_factor():
+    """A run made with a factor above the one checked may have been flagged
+    by that wider bound alone: the CSV cannot say, and the check refuses. A
+    run made with a smaller factor has no model flag to report."""
+    wide = [row("a", 80, 0.5, 2.0, calibration=2.0)]
+    with pytest.raises(ValueError, match="factor 2, above the 1.5 checked"):
+        bc.check(wide, {bc.EXACT: 1.5, bc.STATED: 2.0}, 1.0)
+    made = [row("a", 80, 1.2, 0.6, calibration=1.2), row("a", 81, 1.2, 0.5)]
+    t = bc.check(made, {bc.EXACT: 1.5, bc.STATED: 2.0}, 1.0)[("paper", 0.0)]
+    assert t["vouched_model"] is None
+    # Model bounds 0.5 and 0.5 mm, widened 0.75: both still vouched for.
+    assert t["vouched_calibrated"] == 2
